@@ -1,0 +1,3 @@
+# Wall time one planner stage took.
+string stage
+float64 seconds
