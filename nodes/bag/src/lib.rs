@@ -10,14 +10,15 @@
 //! use agent_driver_bag::{BagReader, BagWriter, Qos, WriterOptions};
 //!
 //! # fn main() -> Result<(), agent_driver_bag::BagError> {
-//! let mut bag = BagWriter::create("/tmp/demo_bag", WriterOptions::default())?;
+//! let dir = std::env::temp_dir().join("demo_bag");
+//! let mut bag = BagWriter::create(&dir, WriterOptions::default())?;
 //! let chatter = bag.add_topic("/chatter", "std_msgs/msg/String", "string data\n", &[Qos::default()])?;
 //! // CDR of std_msgs/String "hi": encapsulation header, u32 length (with NUL), bytes.
 //! let cdr = [0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0];
 //! bag.write(chatter, 1_000, 1_000, &cdr)?;
 //! bag.finish()?;
 //!
-//! let reader = BagReader::open("/tmp/demo_bag")?;
+//! let reader = BagReader::open(&dir)?;
 //! for msg in reader.messages() {
 //!     println!("{} {} {} bytes", msg.log_time, msg.topic, msg.data.len());
 //! }

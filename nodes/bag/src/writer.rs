@@ -213,7 +213,8 @@ impl BagWriter {
     /// use agent_driver_interfaces::std_msgs::msg::String as StringMsg;
     ///
     /// # fn main() -> Result<(), agent_driver_bag::BagError> {
-    /// let mut bag = BagWriter::create("/tmp/typed_bag", WriterOptions::default())?;
+    /// let dir = std::env::temp_dir().join("typed_bag");
+    /// let mut bag = BagWriter::create(&dir, WriterOptions::default())?;
     /// let chatter = bag.add_typed_topic::<StringMsg>("/chatter", &[Qos::default()])?;
     /// bag.write_message(chatter, 1_000, 1_000, &StringMsg { data: "hi".into() })?;
     /// bag.finish()?;
