@@ -63,6 +63,18 @@ if ! "$PY" -c 'import ament_package, catkin_pkg, em, rosidl_adapter, rosidl_pars
 fi
 
 now() { echo "${EPOCHREALTIME/,/.}"; }
+# Fingerprint of everything a run's result depends on: the package under test, the vendored
+# definitions and this check's own files. A passing run stores it in WS/PASSED.
+fingerprint() {
+  local d
+  {
+    for d in "$1" "$ROOT/msgs/vendor" "$HERE"; do
+      (cd "$d" && find . -type f ! -name '*.pyc' -print0 | LC_ALL=C sort -z | xargs -0 sha256sum)
+    done
+    sha256sum < "$ROOT/tests/check_interfaces_debian.sh"
+    echo "options: ${ALL_VENDOR[*]:-}"
+  } | sha256sum | cut -d' ' -f1
+}
 secs() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 
 # ---------------------------------------------------------------------------------------------
@@ -77,23 +89,27 @@ if [ "$SELF_TEST" = 1 ]; then
   cp -r "$PKG_DIR" "$SCRATCH/$NAME"
   if [ -n "$REUSE" ]; then
     CASE_WS=$REUSE
-    echo "-- baseline: the unmodified copy must pass (rebuilt in $REUSE)"
     BASELINE=(--reuse "$REUSE")
   else
     CASE_WS="$SCRATCH/ws"
     echo "-- baseline: the unmodified copy must pass (full build)"
     BASELINE=(--workspace "$CASE_WS")
   fi
-  if ! "$0" --no-install --pkg "$SCRATCH/$NAME" "${BASELINE[@]}" "${ALL_VENDOR[@]}" > "$SCRATCH/baseline.log" 2>&1; then
-    cat "$SCRATCH/baseline.log"
-    echo "SELF-TEST FAILED: the unmodified package does not pass, so the negative cases prove nothing"
-    exit 1
+  if [ -n "$REUSE" ] && [ "$(cat "$REUSE/PASSED" 2>/dev/null)" = "$(fingerprint "$PKG_DIR")" ]; then
+    echo "-- baseline: $REUSE holds a passing run for these exact files; not rebuilt"
+  else
+    [ -n "$REUSE" ] && echo "-- baseline: the unmodified copy must pass (rebuilt in $REUSE)"
+    if ! "$0" --no-install --pkg "$SCRATCH/$NAME" "${BASELINE[@]}" "${ALL_VENDOR[@]}" > "$SCRATCH/baseline.log" 2>&1; then
+      cat "$SCRATCH/baseline.log"
+      echo "SELF-TEST FAILED: the unmodified package does not pass, so the negative cases prove nothing"
+      exit 1
+    fi
+    grep -E '^RESULT' "$SCRATCH/baseline.log" | sed 's/^/   /'
   fi
-  grep -E '^(RESULT|  interfaces_smoke|smoke:)' "$SCRATCH/baseline.log" | sed 's/^/   /'
 
-  # case: label | file to change (relative to the package) | line to append | stage | reason (ERE)
-  # An empty line means: create the file with just that content. The build-stage case goes
-  # last: it is the only one that needs a (partial) rebuild.
+  # case: label | file to change (relative to the package) | change | stage | reason (ERE)
+  # The change is a line to append (a new file is created), or "sed:EXPR" to edit the file.
+  # The build-stage case goes last: it is the only one that needs a (partial) rebuild.
   CASES=(
     "misspelled type|msg/StageLatency.msg|flaot64 bad_type|rosidl translate|'flaot64' is an invalid message name"
     "field name not snake_case|msg/StageLatency.msg|int32 BadName|rosidl translate|'BadName' is an invalid field name"
@@ -103,8 +119,10 @@ if [ "$SELF_TEST" = 1 ]; then
     "service without ---|srv/NoSeparator.srv|string only_request|rosidl translate|separator '---'"
     "unknown message type|msg/StageLatency.msg|geometry_msgs/Pointt where|workspace|not a message of geometry_msgs"
     "undeclared dependency|msg/StageLatency.msg|diagnostic_msgs/KeyValue note|workspace|does not depend on diagnostic_msgs"
-    "package.xml without group|package.xml|-member_of_group|package.xml|missing <member_of_group>rosidl_interface_packages"
-    "C++ keyword as field name|msg/StageLatency.msg|int32 class|colcon build|class"
+    "default value of wrong type|msg/StageLatency.msg|int32 retries abc|rosidl translate|'abc' can not be converted to type 'int32'"
+    "package.xml without group|package.xml|sed:/member_of_group/d|package.xml|missing <member_of_group>rosidl_interface_packages"
+    "package.xml schema violation|package.xml|sed:s/license>/licence>/g|package.xml|fails to validate"
+    "C++ keyword as field name|msg/StageLatency.msg|int32 class|colcon build|expected unqualified-id before .class."
   )
   failures=0
   for spec in "${CASES[@]}"; do
@@ -113,8 +131,9 @@ if [ "$SELF_TEST" = 1 ]; then
     rm -rf "$SCRATCH/case"
     mkdir -p "$SCRATCH/case"
     cp -r "$PKG_DIR" "$copy"
-    if [ "$file" = package.xml ]; then
-      grep -v "${line#-}" "$PKG_DIR/package.xml" > "$copy/package.xml"
+    if [[ $line == sed:* ]]; then
+      sed -i -e "${line#sed:}" "$copy/$file"
+      ! cmp -s "$PKG_DIR/$file" "$copy/$file" || { echo "self-test bug: '${line#sed:}' changes nothing"; exit 1; }
     else
       mkdir -p "$(dirname "$copy/$file")"
       printf '%s\n' "$line" >> "$copy/$file"
@@ -124,8 +143,8 @@ if [ "$SELF_TEST" = 1 ]; then
     "$0" --no-install --pkg "$copy" --reuse "$CASE_WS" "${ALL_VENDOR[@]}" > "$SCRATCH/case.log" 2>&1 || rc=$?
     got_stage=$(sed -n 's/^RESULT: FAIL at stage "\(.*\)".*/\1/p' "$SCRATCH/case.log")
     if [ "$rc" -ne 0 ] && [ "$got_stage" = "$stage" ] && grep -qE -- "$reason" "$SCRATCH/case.log"; then
-      evidence=$(grep -m1 -E -- "$reason" "$SCRATCH/case.log" | sed 's/^ *//' | cut -c1-110)
-      printf 'ok    %-28s fails at %-17s (%ss): %s\n' "$label" "\"$stage\"" "$(secs "$t")" "$evidence"
+      evidence=$(grep -m1 -oE -- "$reason.{0,60}" "$SCRATCH/case.log" | head -1)
+      printf 'ok    %-28s fails at %-18s (%5ss): %s\n' "$label" "\"$stage\"" "$(secs "$t")" "$evidence"
     else
       failures=$((failures + 1))
       printf 'FAIL  %-28s exit %s, stage "%s" (want "%s", matching /%s/)\n' "$label" "$rc" "$got_stage" "$stage" "$reason"
@@ -156,6 +175,7 @@ if [ "$KEEP" = 0 ]; then
 fi
 LOGS="$WS/logs"
 mkdir -p "$LOGS"
+rm -f "$WS/PASSED"
 NAME=$("$PY" -c 'import sys; from catkin_pkg.package import parse_package; print(parse_package(sys.argv[1]).name)' \
   "$PKG_DIR/package.xml" 2>/dev/null) || NAME=$(basename "$PKG_DIR")
 VERSIONS="rosidl $(dpkg-query -W -f='${Version}' python3-rosidl), ament_cmake $(dpkg-query -W -f='${Version}' ament-cmake), colcon $(dpkg-query -W -f='${Version}' python3-colcon-core)"
@@ -195,29 +215,11 @@ done_stage "${#WITH_XML[@]} packages"
 # 2. rosidl translate: rosidl's own .msg/.srv parser on every file, ours and vendored.
 begin "rosidl translate"
 rm -rf "$WS/idl"
-n_files=0 bad=()
-for d in "$PKG_DIR" "${VENDOR[@]}"; do
-  pkg=$(basename "$d")
-  [ "$d" = "$PKG_DIR" ] && pkg=$NAME
-  mapfile -t files < <(cd "$d" && find msg srv -maxdepth 1 \( -name '*.msg' -o -name '*.srv' \) 2>/dev/null | sort)
-  [ ${#files[@]} -gt 0 ] || { bad+=("$pkg: no .msg/.srv files"); continue; }
-  if (cd "$d" && rosidl translate --to idl -o "$WS/idl/$pkg" "$pkg" "${files[@]}") > "$LOGS/translate.log" 2>&1; then
-    n_files=$((n_files + ${#files[@]}))
-    continue
-  fi
-  # rosidl stops at the first bad file: go file by file to report every one
-  for f in "${files[@]}"; do
-    if (cd "$d" && rosidl translate --to idl -o "$WS/idl/$pkg" "$pkg" "$f") > "$LOGS/translate.log" 2>&1; then
-      n_files=$((n_files + 1))
-    else
-      bad+=("$pkg/$f")
-      echo "    rosidl rejects $pkg/$f:"
-      { grep -vE '^(Traceback|  File |    )' "$LOGS/translate.log" || true; } | tail -4 | sed 's/^/      /'
-    fi
-  done
-done
-[ ${#bad[@]} -eq 0 ] || fail "$STAGE" "${#bad[@]} interface file(s) rejected: ${bad[*]}"
-done_stage "$n_files files"
+SPECS=("$NAME=$PKG_DIR")
+for d in "${VENDOR[@]}"; do SPECS+=("$(basename "$d")=$d"); done
+"$PY" "$HERE/translate_all.py" "$WS/idl" "${SPECS[@]}" 2>&1 >"$LOGS/translate.log" | sed 's/^/  /' \
+  || fail "$STAGE" "rosidl rejects interface files (see above)"
+done_stage "$(find "$WS/idl" -name '*.idl' | wc -l) .idl files from ${#SPECS[@]} packages"
 
 # 3. workspace: copies + generated build files; checks that referenced types exist.
 begin "workspace"
@@ -273,4 +275,5 @@ SUMMARY=$(grep '^smoke:' "$LOGS/smoke.log" || true)
 echo "    $SUMMARY"
 done_stage
 
+fingerprint "$PKG_DIR" > "$WS/PASSED"
 echo "RESULT: PASS: $NAME and the vendored packages it needs build with Debian's rosidl; $SUMMARY ($(secs "$T0") s)"

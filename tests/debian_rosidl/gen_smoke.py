@@ -6,9 +6,8 @@ usage: gen_smoke.py WS IDL_ROOT
 WS/packages.json (from assemble_workspace.py) lists the interface packages; IDL_ROOT/<pkg>
 holds what `rosidl translate --to idl` wrote for each. For every message, and every service's
 request and response, the expected layout comes from msg_text.py's own reading of the
-.msg/.srv text; this script first checks that rosidl's parse of the IDL has the same member
-names in the same order, then writes WS/src/interfaces_smoke, whose program checks, against
-the code rosidl generated:
+.msg/.srv text (not from rosidl); it writes WS/src/interfaces_smoke, whose program checks,
+against the code rosidl generated:
   * C++: default construction, to_yaml(), the type name trait, constants (values), scalar
     defaults;
   * C: create / copy / are_equal / destroy, scalar defaults after create;
@@ -17,7 +16,7 @@ the code rosidl generated:
     and C member offsets;
   * for services: both introspection service typesupports name the service and point at the
     request / response members.
-Exit 1 (with a message) if the two readings of an interface disagree.
+Exit 1 (with a message) if an interface cannot be read or has no translated .idl.
 """
 from __future__ import annotations
 
@@ -27,8 +26,6 @@ import pathlib
 import shutil
 import sys
 
-from rosidl_parser import definition as idl
-from rosidl_parser.parser import parse_idl_file
 from rosidl_pycommon import convert_camel_case_to_lower_case_underscore as snake
 
 import msg_text
@@ -48,7 +45,7 @@ PLACEHOLDER = msg_text.Member('structure_needs_at_least_one_member',
 
 
 class SmokeError(Exception):
-    """rosidl's reading of an interface differs from the plain reading."""
+    """An interface the smoke test cannot cover."""
 
 
 def c_string(text: str) -> str:
@@ -87,22 +84,16 @@ def literal(ftype: msg_text.FieldType, text: str) -> str | None:
     return str(value)
 
 
-def idl_members(idl_root: pathlib.Path, iface: msg_text.Interface) -> list[list[str]]:
-    base = idl_root / iface.package
+def require_idl(idl_root: pathlib.Path, iface: msg_text.Interface):
+    """rosidl translate must have written this interface's .idl (the build reads it again).
+
+    The IDL is not parsed here: rosidl_parser's Earley parser costs ~0.5 s a file, and the
+    smoke program compares rosidl's generated introspection data with the plain reading,
+    which is the same comparison made on rosidl's final output.
+    """
     rel = pathlib.Path(iface.subfolder) / f'{iface.name}.idl'
-    if not (base / rel).is_file():
+    if not (idl_root / iface.package / rel).is_file():
         raise SmokeError(f'{iface.path}: rosidl translate wrote no {rel}')
-    content = parse_idl_file(idl.IdlLocator(base, rel)).content
-    found = []
-    for el in content.elements:
-        if isinstance(el, idl.Message):
-            found.append([m.name for m in el.structure.members])
-        elif isinstance(el, idl.Service):
-            found.append([m.name for m in el.request_message.structure.members])
-            found.append([m.name for m in el.response_message.structure.members])
-        elif isinstance(el, idl.Action):
-            raise SmokeError(f'{iface.path}: actions are not covered by this check')
-    return found
 
 
 def struct_checks(s: msg_text.Struct) -> tuple[str, str, set[str]]:
@@ -242,10 +233,7 @@ def main() -> int:
             interfaces = msg_text.read_package(pkg, pathlib.Path(entry['folder']))
             bodies, fns, headers = [], [], set()
             for iface in interfaces:
-                theirs = idl_members(idl_root, iface)
-                ours = [[f.name for f in (s.fields or [PLACEHOLDER])] for s in iface.structs]
-                if theirs != ours:
-                    raise SmokeError(f'{iface.path}: rosidl reads members {theirs}, the plain reading {ours}')
+                require_idl(idl_root, iface)
                 for s in iface.structs:
                     body, fn, h = struct_checks(s)
                     bodies.append(body)
