@@ -181,7 +181,8 @@ mod tests {
     fn rejects_everything_else_with_a_reason() {
         use WaypointParseError::*;
         let six = "(0,1),(0,2),(0,3),(0,4),(0,5),(0,6)";
-        let cases: Vec<(String, fn(&WaypointParseError) -> bool)> = vec![
+        type Check = fn(&WaypointParseError) -> bool;
+        let cases: Vec<(String, Check)> = vec![
             (format!("Planned Trajectory: [{six}]"), |e| {
                 matches!(e, Syntax { position: 0, .. })
             }),
