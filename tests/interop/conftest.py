@@ -45,6 +45,8 @@ def _interfaces() -> list[str]:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    # rosidl's parser (lark-parser 0.12) imports deprecated stdlib modules; not ours to fix.
+    config.addinivalue_line("filterwarnings", "ignore:module 'sre_:DeprecationWarning")
     # Refuse to start any participant outside an isolated namespace: DDS discovery
     # would multicast on the host's real networks.
     names = _interfaces()
