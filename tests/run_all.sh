@@ -54,9 +54,11 @@ interop() {
   need_netns || return 1
   # shellcheck disable=SC1091
   . "$repo/tests/env.sh"
-  "$netns_run" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/interop tests/bags tests/install "$@"
+  "$netns_run" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/interop tests/install "$@"
 }
-step "interop: rclpy, cyclonedds, bags (in netns)" interop
+step "interop: rclpy, cyclonedds, ament layout (in netns)" interop
+bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
+step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
 if [ $quick -eq 0 ]; then
   step "LLM: real llama.cpp peer" "$repo/tests/llm/run_llama_test.sh"
 fi
