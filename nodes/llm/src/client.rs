@@ -199,29 +199,31 @@ impl LlmClient {
         if self.inner.cfg.flavor != ServerFlavor::Auto {
             return self.inner.cfg.flavor;
         }
-        *self
+        let detected = self
             .inner
             .flavor
-            .get_or_init(|| async {
+            .get_or_try_init(|| async {
                 let host = self.inner.chat_url.host_str().unwrap_or_default();
-                let detected = if host == "api.openai.com" {
+                let flavor = if host == "api.openai.com" {
                     Some(ServerFlavor::Openai)
                 } else if self.inner.chat_url.port() == Some(11434) {
                     Some(ServerFlavor::Ollama)
                 } else {
-                    match self.get_json(self.inner.models_url.clone()).await {
-                        Ok(v) => wire::flavor_from_models(&v),
-                        Err(e) => {
-                            warn!(error = %e, "cannot list models to detect the server flavour");
-                            None
-                        }
-                    }
+                    wire::flavor_from_models(&self.get_json(self.inner.models_url.clone()).await?)
                 };
-                let flavor = detected.unwrap_or(ServerFlavor::Openai);
-                info!(?flavor, detected = detected.is_some(), "LLM server flavour");
-                flavor
+                let resolved = flavor.unwrap_or(ServerFlavor::Openai);
+                info!(flavor = ?resolved, recognised = flavor.is_some(), "LLM server flavour");
+                Ok::<_, LlmError>(resolved)
             })
-            .await
+            .await;
+        match detected {
+            Ok(f) => *f,
+            Err(e) => {
+                // Not cached: a server that is still starting is asked again next call.
+                warn!(error = %e, "cannot list models to detect the server flavour; assuming openai");
+                ServerFlavor::Openai
+            }
+        }
     }
 
     /// Model ids the server lists (`GET /models`).
@@ -335,6 +337,13 @@ impl LlmClient {
             let err = match self.attempt(bytes.clone()).await {
                 Ok(done) => return Ok(done),
                 Err(e) => e,
+            };
+            let err = match err {
+                LlmError::Timeout { after, .. } => LlmError::Timeout {
+                    after,
+                    attempts: progress.attempts,
+                },
+                other => other,
             };
             progress.last_error = Some(err.to_string());
             if !err.is_retryable() || retry == max_retries {

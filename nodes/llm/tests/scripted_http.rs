@@ -324,24 +324,21 @@ async fn attempt_timeout_is_retried_within_the_deadline() {
     assert_eq!((r.text().unwrap(), r.attempts), ("quick", 2));
 
     // With no retries left the attempt timeout is reported as such.
-    let llm = client(&server, |c| {
-        c.request_timeout_s = 0.3;
-        c.max_retries = 0;
-    });
-    let server2 = start(vec![Rule::new(
+    let slow = start(vec![Rule::new(
         "slow",
         Reply::text("x").after(Duration::from_secs(20)),
     )])
     .await;
-    let llm2 = LlmClient::with_api_key(
-        LlmConfig {
-            base_url: server2.base_url(),
-            ..llm.config().clone()
-        },
-        None,
-    )
-    .unwrap();
-    assert_eq!(llm2.chat(&ask("hi")).await.unwrap_err().kind(), "timeout");
+    let llm = client(&slow, |c| {
+        c.request_timeout_s = 0.3;
+        c.max_retries = 1;
+        c.deadline_s = 10.0;
+    });
+    let err = llm.chat(&ask("hi")).await.unwrap_err();
+    assert!(
+        matches!(err, LlmError::Timeout { attempts: 2, .. }),
+        "{err:?}"
+    );
 }
 
 #[tokio::test]
@@ -506,4 +503,36 @@ async fn json_mode_sampling_options_and_models_listing() {
         (Some(42), Some(32))
     );
     assert_eq!(body["stop"], json!(["###"]));
+}
+
+#[tokio::test]
+async fn flavor_detection_retries_when_the_server_was_not_up() {
+    // Reserve a port, start nothing on it yet.
+    let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = probe.local_addr().unwrap();
+    drop(probe);
+    let llm = LlmClient::with_api_key(
+        LlmConfig {
+            base_url: format!("http://{addr}/v1"),
+            model: "m".into(),
+            flavor: ServerFlavor::Auto,
+            max_retries: 0,
+            ..LlmConfig::default()
+        },
+        None,
+    )
+    .unwrap();
+    assert_eq!(
+        llm.flavor().await,
+        ServerFlavor::Openai,
+        "fallback while down"
+    );
+    let mut script = Script::new(vec![Rule::new("ok", Reply::text("ok"))]);
+    script.owned_by = Some("vllm".into());
+    let _server = ScriptedServer::start_on(script, addr).await.unwrap();
+    assert_eq!(
+        llm.flavor().await,
+        ServerFlavor::Vllm,
+        "detected once it is up"
+    );
 }
