@@ -151,7 +151,7 @@ if [ "$SELF_TEST" = 1 ]; then
       sed 's/^/      | /' "$SCRATCH/case.log" | tail -40
     fi
   done
-  echo "SELF-TEST RESULT: $(( ${#CASES[@]} - failures ))/${#CASES[@]} malformed copies rejected as expected, baseline passed ($(secs "$T0") s)"
+  echo "SELF-TEST RESULT: $(( ${#CASES[@]} - failures ))/${#CASES[@]} malformed copies rejected as expected; the unmodified package passes ($(secs "$T0") s)"
   [ "$failures" -eq 0 ]
   exit
 fi

@@ -67,7 +67,8 @@ def find_sources(repo: pathlib.Path, pkg_dir: pathlib.Path) -> tuple[Source, dic
     for folder in sorted(p for p in vendor_root.iterdir() if p.is_dir()):
         if not msg_text.interface_files(folder):
             continue
-        role = 'vendored (own build files)' if (folder / 'package.xml').is_file() else 'vendored (generated build files)'
+        own = (folder / 'package.xml').is_file()
+        role = 'vendored (own build files)' if own else 'vendored (generated build files)'
         vendor[folder.name] = Source(folder.name, folder, role)
     if main_name in vendor:
         raise AssembleError(f'package {main_name} is both under test and vendored')
@@ -89,8 +90,8 @@ def select(main: Source, vendor: dict[str, Source], all_vendor: bool) -> list[So
         chosen[src.name] = src
         for dep in sorted(src.deps):
             if dep not in vendor and dep != main.name:
-                raise AssembleError(
-                    f'{src.name} depends on {dep}, which is neither vendored under msgs/vendor nor a tool package')
+                raise AssembleError(f'{src.name} depends on {dep}, which is neither vendored '
+                                    'under msgs/vendor nor a tool package')
             if dep in vendor:
                 todo.append(vendor[dep])
     # dependency order, so the printed list reads bottom-up
@@ -193,7 +194,8 @@ def main() -> int:
             shutil.rmtree(dest)
         if src.has_build_files:
             # copied unmodified; copytree keeps whatever else the package holds
-            shutil.copytree(src.folder, dest, ignore=shutil.ignore_patterns('COLCON_IGNORE', 'build', 'install', 'log'))
+            skip = shutil.ignore_patterns('COLCON_IGNORE', 'build', 'install', 'log')
+            shutil.copytree(src.folder, dest, ignore=skip)
         else:
             write_vendor_package(src, dest)
         n = sum(len(i.structs) for i in src.interfaces)

@@ -56,7 +56,7 @@ def c_string(text: str) -> str:
         elif ' ' <= ch <= '~':
             out.append(ch)
         else:
-            out.append('\\x%02x' % ord(ch) if ord(ch) < 256 else '?')
+            out.append(f'\\x{ord(ch):02x}' if ord(ch) < 256 else '?')
     return '"' + ''.join(out) + '"'
 
 

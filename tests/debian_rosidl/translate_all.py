@@ -46,6 +46,11 @@ def main() -> int:
         folder_path = pathlib.Path(folder)
         files = sorted(p.relative_to(folder_path).as_posix()
                        for pattern in ('msg/*.msg', 'srv/*.srv') for p in folder_path.glob(pattern))
+        actions = sorted(folder_path.glob('action/*.action'))
+        if actions:
+            # rosidl would need action_msgs and unique_identifier_msgs stand-ins; not done
+            rejected += [f'{name}/{p.relative_to(folder_path)}' for p in actions]
+            report(f'  {name}: .action files are not covered by this check')
         if not files:
             rejected.append(f'{name}: no .msg/.srv files')
             continue
