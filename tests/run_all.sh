@@ -48,7 +48,8 @@ step "python test env" "$repo/tests/setup_env.sh"
 step "interfaces: Debian rosidl + colcon (Humble-era)" "$repo/tests/check_interfaces_debian.sh"
 step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
-dds_tests() { need_netns && "$netns_run" "$cargo_p" test --workspace --locked -q -- --ignored dds_; }
+# the DDS tests of the runtime are #[ignore]d so a plain `cargo test` never starts DDS
+dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime --locked -q -- --ignored; }
 step "cargo test (DDS, in netns)" dds_tests
 interop() {
   need_netns || return 1
