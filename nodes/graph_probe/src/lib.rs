@@ -118,6 +118,9 @@ mod tests {
             message: "m",
         })
         .unwrap();
-        assert_eq!(line, r#"{"event":"call_result","success":true,"message":"m"}"#);
+        assert_eq!(
+            line,
+            r#"{"event":"call_result","success":true,"message":"m"}"#
+        );
     }
 }
