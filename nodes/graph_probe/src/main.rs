@@ -11,11 +11,12 @@ use agent_driver_interfaces::nav_msgs::msg::Odometry;
 use agent_driver_interfaces::std_msgs::msg::String as StringMsg;
 use agent_driver_interfaces::std_srvs::srv::{SetBool, Trigger, TriggerRequest};
 use agent_driver_interfaces::RosMessage;
+use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
 use agent_driver_runtime::{logging, qos, RosArgs, RosNode};
 use anyhow::Context as _;
 
 /// Republishes every message of `topic` on `topic + "_echo"` and reports it on stdout.
-fn spawn_echo<T: RosMessage>(node: &RosNode, topic: &str) -> anyhow::Result<()> {
+fn spawn_echo<T: RosMessage>(node: &RosNode, topic: &str, echoed: Counter) -> anyhow::Result<()> {
     let sub = node.subscription::<T>(topic, qos::default())?;
     let publisher = node.publisher::<T>(&format!("{topic}_echo"), qos::default())?;
     let node = node.clone();
@@ -31,8 +32,9 @@ fn spawn_echo<T: RosMessage>(node: &RosNode, topic: &str) -> anyhow::Result<()> 
                 value,
             }
             .emit();
-            if let Err(e) = publisher.publish(msg).await {
-                tracing::warn!("echo on {}: {e}", publisher.topic());
+            match publisher.publish(msg).await {
+                Ok(()) => echoed.inc(),
+                Err(e) => tracing::warn!("echo on {}: {e}", publisher.topic()),
             }
         }
     });
@@ -86,12 +88,16 @@ async fn main() -> anyhow::Result<()> {
         .context("cannot start graph_probe")?;
     let fqn = node.fully_qualified_name();
 
-    spawn_echo::<Odometry>(&node, "/probe/odom")?;
-    spawn_echo::<PoseStamped>(&node, "/probe/pose")?;
-    spawn_echo::<AccelWithCovarianceStamped>(&node, "/probe/accel")?;
-    spawn_echo::<PlanResult>(&node, "/probe/plan")?;
-    spawn_echo::<DetectedObjects>(&node, "/probe/detections")?;
-    spawn_echo::<Trajectory>(&node, "/probe/trajectory")?;
+    // /diagnostics: how many messages were echoed, once a second
+    let diagnostics = Diagnostics::new(&node, "echo")?;
+    let echoed = diagnostics.counter("echoed");
+    spawn_echo::<Odometry>(&node, "/probe/odom", echoed.clone())?;
+    spawn_echo::<PoseStamped>(&node, "/probe/pose", echoed.clone())?;
+    spawn_echo::<AccelWithCovarianceStamped>(&node, "/probe/accel", echoed.clone())?;
+    spawn_echo::<PlanResult>(&node, "/probe/plan", echoed.clone())?;
+    spawn_echo::<DetectedObjects>(&node, "/probe/detections", echoed.clone())?;
+    spawn_echo::<Trajectory>(&node, "/probe/trajectory", echoed)?;
+    diagnostics.spawn_periodic(Duration::from_secs(1), || (Level::Ok, "running".into()));
 
     let set_flag_server = node.service_server::<SetBool>("/probe/set_flag")?;
     let call_tool_server = node.service_server::<CallTool>("/probe/call_tool")?;
