@@ -45,8 +45,11 @@ step "cargo clippy (stock RustDDS)" cargo clippy --workspace --all-targets --loc
 step "build (patched RustDDS)" "$cargo_p" build --workspace --bins --examples --locked -q
 step "cargo test (unit, no DDS)" "$cargo_p" test --workspace --locked -q
 step "python test env" "$repo/tests/setup_env.sh"
-step "interfaces: Debian rosidl + colcon (Humble-era)" "$repo/tests/check_interfaces_debian.sh"
-step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test
+debian_ws="$repo/build/debian_rosidl_ws"
+debian_check() { rm -rf "$debian_ws"; "$repo/tests/check_interfaces_debian.sh" --workspace "$debian_ws"; }
+step "interfaces: Debian rosidl + colcon (Humble-era)" debian_check
+# the malformed copies are rebuilt in the workspace of the check above
+step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test --no-install --reuse "$debian_ws"
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
 # the DDS tests of the runtime are #[ignore]d so a plain `cargo test` never starts DDS
 dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime --locked -q -- --ignored; }
