@@ -12,20 +12,27 @@ to stdout, this script's report (and rosidl's error context) to stderr.
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import pathlib
 import sys
 
 from rosidl_cli.command.translate.api import translate
 
 
-def run(name: str, folder: pathlib.Path, files: list[str], out: pathlib.Path) -> str | None:
-    """Translate files (relative to folder); None on success, else rosidl's message."""
-    # No redirection of sys.stdout here: empy (rosidl's template engine) installs its own
-    # proxy there and breaks if it is swapped. rosidl prints its "Error processing ..."
-    # context lines to stderr itself.
+def run(name: str, folder: pathlib.Path, files: list[str], out: pathlib.Path,
+        quiet: bool = False) -> str | None:
+    """Translate files (relative to folder); None on success, else rosidl's message.
+
+    rosidl prints an "Error processing ..." context line to stderr before raising; `quiet`
+    hides it (for the whole-package attempt, which is retried file by file). sys.stdout is
+    never swapped: empy, rosidl's template engine, keeps a proxy there and breaks if it is.
+    """
+    hidden = io.StringIO()
     try:
-        translate(package_name=name, interface_files=[f'{folder}:{f}' for f in files],
-                  output_format='idl', output_path=out)
+        with contextlib.redirect_stderr(hidden) if quiet else contextlib.nullcontext():
+            translate(package_name=name, interface_files=[f'{folder}:{f}' for f in files],
+                      output_format='idl', output_path=out)
     except Exception as err:  # rosidl raises many types; each one means "rejected"
         return f'{type(err).__name__}: {err}'
     return None
@@ -54,7 +61,7 @@ def main() -> int:
         if not files:
             rejected.append(f'{name}: no .msg/.srv files')
             continue
-        if run(name, folder_path, files, out_root / name) is None:
+        if run(name, folder_path, files, out_root / name, quiet=True) is None:
             total += len(files)
             continue
         for f in files:
