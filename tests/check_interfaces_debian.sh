@@ -163,6 +163,10 @@ T0=$(now)
 if [ -n "$REUSE" ]; then
   WS=$REUSE
   KEEP=1
+  if [ ! -f "$WS/install/setup.sh" ] || [ ! -f "$WS/packages.json" ]; then
+    echo "error: --reuse $WS: not a workspace an earlier run of this check has built" >&2
+    exit 2
+  fi
 elif [ -n "$WS" ]; then
   [ ! -e "$WS" ] || { echo "error: --workspace $WS already exists" >&2; exit 2; }
   mkdir -p "$WS"
