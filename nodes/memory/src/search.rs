@@ -1,0 +1,401 @@
+//! Stage one of experience retrieval: weighted squared distance over
+//! `[ego | goal | history]` on a contiguous key matrix, top-K with scores.
+//!
+//! distance(q, x) = λ_e·Σ(q_e − x_e)²/s_e² + λ_g·Σ(q_g − x_g)²/s_g² + λ_h·Σ(q_h − x_h)²/s_h²,
+//! with s = 1 (the paper and the reference code) or, with `standardize`, the standard
+//! deviation of each column over the store. Score = exp(−distance) as in the reference.
+//! Ties keep store order (lower row first), like the reference's stable sort.
+
+use crate::record::{ExperienceKey, RecordError, EGO_DIM, GOAL_DIM};
+
+/// Group weights λ_e, λ_g, λ_h.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchWeights {
+    /// Weight of the ego-state block.
+    pub ego: f64,
+    /// Weight of the mission-goal block.
+    pub goal: f64,
+    /// Weight of the history block.
+    pub history: f64,
+}
+
+impl Default for SearchWeights {
+    /// The paper's and reference code's `key_coefs = [1, 10, 1]`.
+    fn default() -> Self {
+        Self {
+            ego: 1.0,
+            goal: 10.0,
+            history: 1.0,
+        }
+    }
+}
+
+/// How stage one ranks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SearchConfig {
+    /// Group weights.
+    pub weights: SearchWeights,
+    /// Divide each column's squared difference by the column's variance over the store.
+    pub standardize: bool,
+}
+
+/// One stage-one result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    /// Row in the key matrix (load order).
+    pub row: usize,
+    /// The record's store id.
+    pub id: i64,
+    /// Weighted squared distance to the query.
+    pub distance: f64,
+    /// exp(−distance).
+    pub score: f64,
+}
+
+// Columns are processed four at a time into four accumulators: floating-point sums are
+// not reassociated by the compiler, so independent lanes are what lets it use SIMD.
+const LANES: usize = 4;
+
+/// The keys of every stored experience as one row-major matrix (rows padded to a
+/// multiple of 4 with zeros), plus running column sums for standardisation.
+#[derive(Debug, Clone)]
+pub struct KeyIndex {
+    history_dim: usize,
+    stride: usize,
+    data: Vec<f64>,
+    ids: Vec<i64>,
+    sum: Vec<f64>,
+    sum_sq: Vec<f64>,
+}
+
+impl KeyIndex {
+    /// An empty index for keys with `history_dim` history values.
+    pub fn new(history_dim: usize) -> Self {
+        let dim = EGO_DIM + GOAL_DIM + history_dim;
+        let stride = dim.div_ceil(LANES) * LANES;
+        Self {
+            history_dim,
+            stride,
+            data: Vec::new(),
+            ids: Vec::new(),
+            sum: vec![0.0; dim],
+            sum_sq: vec![0.0; dim],
+        }
+    }
+
+    /// Reserves room for `n` more rows.
+    pub fn reserve(&mut self, n: usize) {
+        self.data.reserve(n * self.stride);
+        self.ids.reserve(n);
+    }
+
+    /// History values per key.
+    pub fn history_dim(&self) -> usize {
+        self.history_dim
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// The store id of row `row`.
+    pub fn id(&self, row: usize) -> i64 {
+        self.ids[row]
+    }
+
+    fn dim(&self) -> usize {
+        self.sum.len()
+    }
+
+    fn write_row(&self, key: &ExperienceKey, out: &mut Vec<f64>) {
+        out.extend_from_slice(&key.ego);
+        out.extend_from_slice(&key.goal);
+        out.extend_from_slice(&key.history);
+        out.resize(out.len() + self.stride - self.dim(), 0.0);
+    }
+
+    /// Appends a validated key.
+    pub fn push(&mut self, id: i64, key: &ExperienceKey) -> Result<(), RecordError> {
+        key.validate(self.history_dim)?;
+        let start = self.data.len();
+        let mut data = std::mem::take(&mut self.data);
+        self.write_row(key, &mut data);
+        for (j, v) in data[start..start + self.dim()].iter().enumerate() {
+            self.sum[j] += v;
+            self.sum_sq[j] += v * v;
+        }
+        self.data = data;
+        self.ids.push(id);
+        Ok(())
+    }
+
+    /// Per-column weights (padded): group weight, divided by the column variance when
+    /// standardising. A (near-)constant column keeps its raw scale, since dividing by
+    /// ~0 would let rounding noise dominate.
+    pub fn column_weights(&self, cfg: &SearchConfig) -> Vec<f64> {
+        let mut w = vec![0.0; self.stride];
+        let n = self.len() as f64;
+        for (j, wj) in w.iter_mut().enumerate().take(self.dim()) {
+            let group = if j < EGO_DIM {
+                cfg.weights.ego
+            } else if j < EGO_DIM + GOAL_DIM {
+                cfg.weights.goal
+            } else {
+                cfg.weights.history
+            };
+            let mut scale = 1.0;
+            if cfg.standardize && n >= 2.0 {
+                let mean = self.sum[j] / n;
+                let var = (self.sum_sq[j] / n - mean * mean).max(0.0);
+                if var > 1e-12 {
+                    scale = 1.0 / var;
+                }
+            }
+            *wj = group * scale;
+        }
+        w
+    }
+
+    /// The `k` nearest rows to `query`, nearest first. `k` larger than the store returns
+    /// every row; an empty store returns nothing.
+    ///
+    /// ```
+    /// use agent_driver_memory::{ExperienceKey, KeyIndex, SearchConfig};
+    /// let key = |v: f64| ExperienceKey { ego: vec![v; 9], goal: vec![0.0, 0.0, 1.0], history: vec![0.0; 10] };
+    /// let mut index = KeyIndex::new(10);
+    /// index.push(7, &key(0.0)).unwrap();
+    /// index.push(8, &key(1.0)).unwrap();
+    /// let hits = index.top_k(&key(0.9), 1, &SearchConfig::default()).unwrap();
+    /// assert_eq!(hits[0].id, 8);
+    /// ```
+    pub fn top_k(
+        &self,
+        query: &ExperienceKey,
+        k: usize,
+        cfg: &SearchConfig,
+    ) -> Result<Vec<Hit>, RecordError> {
+        query.validate(self.history_dim)?;
+        let weights = self.column_weights(cfg);
+        let mut q = Vec::with_capacity(self.stride);
+        self.write_row(query, &mut q);
+        Ok(self.top_k_prepared(&q, &weights, k))
+    }
+
+    fn top_k_prepared(&self, q: &[f64], w: &[f64], k: usize) -> Vec<Hit> {
+        let k = k.min(self.len());
+        if k == 0 {
+            return Vec::new();
+        }
+        // The best k so far, ascending by (distance, row).
+        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        let mut worst = f64::INFINITY;
+        for (row, x) in self.data.chunks_exact(self.stride).enumerate() {
+            let d = weighted_sq_distance(x, q, w);
+            // Strictly less: an equal distance at a later row loses the tie.
+            if best.len() < k || d < worst {
+                let pos = best.partition_point(|&(bd, _)| bd <= d);
+                best.insert(pos, (d, row));
+                best.truncate(k);
+                if best.len() == k {
+                    worst = best[k - 1].0;
+                }
+            }
+        }
+        best.into_iter()
+            .map(|(distance, row)| Hit {
+                row,
+                id: self.ids[row],
+                distance,
+                score: (-distance).exp(),
+            })
+            .collect()
+    }
+}
+
+#[inline]
+fn weighted_sq_distance(x: &[f64], q: &[f64], w: &[f64]) -> f64 {
+    let mut acc = [0.0_f64; LANES];
+    for ((xc, qc), wc) in x
+        .chunks_exact(LANES)
+        .zip(q.chunks_exact(LANES))
+        .zip(w.chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            let diff = xc[l] - qc[l];
+            acc[l] += wc[l] * diff * diff;
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(ego0: f64, goal: usize, hist0: f64) -> ExperienceKey {
+        let mut ego = vec![0.0; 9];
+        ego[0] = ego0;
+        let mut g = vec![0.0; 3];
+        g[goal] = 1.0;
+        let mut history = vec![0.0; 10];
+        history[0] = hist0;
+        ExperienceKey {
+            ego,
+            goal: g,
+            history,
+        }
+    }
+
+    fn index(keys: &[ExperienceKey]) -> KeyIndex {
+        let mut ix = KeyIndex::new(10);
+        for (i, k) in keys.iter().enumerate() {
+            ix.push(100 + i as i64, k).unwrap();
+        }
+        ix
+    }
+
+    const FWD: usize = 2;
+
+    #[test]
+    fn identical_query_has_distance_zero_and_score_one() {
+        let ix = index(&[key(1.0, FWD, 0.0), key(2.0, FWD, 0.5), key(3.0, 0, 0.0)]);
+        let hits = ix
+            .top_k(&key(2.0, FWD, 0.5), 3, &SearchConfig::default())
+            .unwrap();
+        assert_eq!(hits[0].id, 101);
+        assert_eq!(hits[0].distance, 0.0);
+        assert_eq!(hits[0].score, 1.0);
+        // row 0: ego diff 1, history diff 0.5 -> 1 + 0.25
+        assert_eq!(hits[1].id, 100);
+        assert!((hits[1].distance - 1.25).abs() < 1e-12);
+        assert!((hits[1].score - (-1.25f64).exp()).abs() < 1e-12);
+        // row 2: ego diff 1, goal differs in two places (10 * 2), history 0.25 -> 21.25
+        assert_eq!(hits[2].id, 102);
+        assert!((hits[2].distance - 21.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn goal_weight_of_ten_dominates_a_small_ego_difference() {
+        // A same-goal record 3 m/s off beats an identical-ego record with another goal:
+        // 9 < 10 * 2.
+        let ix = index(&[key(0.0, 0, 0.0), key(3.0, FWD, 0.0)]);
+        let hits = ix
+            .top_k(&key(0.0, FWD, 0.0), 1, &SearchConfig::default())
+            .unwrap();
+        assert_eq!(hits[0].id, 101);
+        // With the goal weighted 1 the order flips (9 > 2).
+        let cfg = SearchConfig {
+            weights: SearchWeights {
+                ego: 1.0,
+                goal: 1.0,
+                history: 1.0,
+            },
+            standardize: false,
+        };
+        assert_eq!(ix.top_k(&key(0.0, FWD, 0.0), 1, &cfg).unwrap()[0].id, 100);
+    }
+
+    #[test]
+    fn ties_keep_store_order() {
+        // Rows 1, 2, 3 are all at distance 1; only the first two of them fit in k = 3
+        // after the exact match, in store order.
+        let ix = index(&[
+            key(5.0, FWD, 0.0),
+            key(1.0, FWD, 0.0),
+            key(-1.0, FWD, 0.0),
+            key(0.0, FWD, 1.0),
+            key(0.0, FWD, 0.0),
+        ]);
+        let hits = ix
+            .top_k(&key(0.0, FWD, 0.0), 3, &SearchConfig::default())
+            .unwrap();
+        let ids: Vec<i64> = hits.iter().map(|h| h.id).collect();
+        assert_eq!(ids, [104, 101, 102]);
+        assert_eq!(hits[1].distance, hits[2].distance);
+    }
+
+    #[test]
+    fn k_larger_than_store_returns_all_sorted() {
+        let ix = index(&[key(3.0, FWD, 0.0), key(1.0, FWD, 0.0)]);
+        let hits = ix
+            .top_k(&key(0.0, FWD, 0.0), 10, &SearchConfig::default())
+            .unwrap();
+        let ids: Vec<i64> = hits.iter().map(|h| h.id).collect();
+        assert_eq!(ids, [101, 100]);
+    }
+
+    #[test]
+    fn empty_store_or_k_zero_returns_nothing() {
+        let ix = KeyIndex::new(10);
+        assert!(ix
+            .top_k(&key(0.0, FWD, 0.0), 3, &SearchConfig::default())
+            .unwrap()
+            .is_empty());
+        let ix = index(&[key(0.0, FWD, 0.0)]);
+        assert!(ix
+            .top_k(&key(0.0, FWD, 0.0), 0, &SearchConfig::default())
+            .unwrap()
+            .is_empty());
+    }
+
+    #[test]
+    fn bad_query_is_an_error_not_a_panic() {
+        let ix = index(&[key(0.0, FWD, 0.0)]);
+        let mut q = key(0.0, FWD, 0.0);
+        q.goal.pop();
+        assert_eq!(
+            ix.top_k(&q, 3, &SearchConfig::default())
+                .unwrap_err()
+                .to_string(),
+            "mission_goal has 2 values, expected 3"
+        );
+    }
+
+    #[test]
+    fn standardisation_evens_out_column_scales() {
+        // ego[0] spans ±100, history[0] spans ±0.1. Raw distance is decided by ego[0];
+        // standardised, a history difference of one spread counts as much as an ego one.
+        let ix = index(&[
+            key(100.0, FWD, 0.0),
+            key(-100.0, FWD, 0.0),
+            key(0.0, FWD, 0.1),
+            key(0.0, FWD, -0.1),
+            key(10.0, FWD, 0.0), // row 4: ego off by 10, history exact
+            key(0.0, FWD, 0.05), // row 5: ego exact, history off by 0.05
+        ]);
+        let q = key(0.0, FWD, 0.0);
+        let raw = ix.top_k(&q, 1, &SearchConfig::default()).unwrap();
+        assert_eq!(raw[0].id, 105);
+        let std_cfg = SearchConfig {
+            standardize: true,
+            ..SearchConfig::default()
+        };
+        // Variances: ego[0] = (2·100² + 10²)/6 − (10/6)² ≈ 3347; history[0] ≈ 0.0038.
+        // Row 4: 100/3347 ≈ 0.03; row 5: 0.0025/0.0038 ≈ 0.66.
+        let hits = ix.top_k(&q, 2, &std_cfg).unwrap();
+        assert_eq!(hits[0].id, 104);
+        assert_eq!(hits[1].id, 105);
+        // A constant column (ego[1..], all zero) keeps weight 1 rather than 1/0.
+        let w = ix.column_weights(&std_cfg);
+        assert_eq!(w[1], 1.0);
+        // Every row has goal[2] = 1: constant too, so it keeps the raw group weight.
+        assert_eq!(w[9 + 2], 10.0);
+    }
+
+    #[test]
+    fn padding_columns_have_zero_weight() {
+        let ix = KeyIndex::new(10);
+        let w = ix.column_weights(&SearchConfig::default());
+        assert_eq!(w.len(), 24);
+        assert_eq!(&w[22..], &[0.0, 0.0]);
+        assert_eq!(w[8], 1.0);
+        assert_eq!(w[9], 10.0);
+        assert_eq!(w[12], 1.0);
+    }
+}
