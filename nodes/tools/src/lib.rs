@@ -17,6 +17,8 @@
 
 #![warn(missing_docs)]
 
+#[cfg(feature = "msgs")]
+pub mod convert;
 pub mod detection;
 pub mod error;
 pub mod frame;

@@ -1,0 +1,307 @@
+//! detection_adapter logic: `autoware_perception_msgs/DetectedObjects` -> the normalised
+//! `agent_driver_msgs/WorldDetections` in base_link, with per-frame integer ids (the order
+//! of the kept objects), short class names, and bad objects dropped with a counted reason.
+
+use std::collections::BTreeMap;
+
+use agent_driver_interfaces::agent_driver_msgs::msg::{WorldDetections, WorldObject};
+use agent_driver_interfaces::autoware_perception_msgs::msg::{
+    DetectedObject, DetectedObjects, ObjectClassification, Shape,
+};
+use agent_driver_interfaces::geometry_msgs::msg::{Point, Vector3};
+use agent_driver_interfaces::nav_msgs::msg::Odometry;
+use agent_driver_tools::convert::yaw_of;
+use agent_driver_tools::textframe::normalise_angle;
+
+/// Why items were dropped, with counts.
+pub type Drops = BTreeMap<&'static str, u64>;
+
+/// Frames that are the ego frame already.
+pub const EGO_FRAMES: [&str; 3] = ["base_link", "ego", "lidar_top"];
+/// World frames, converted with the latest odometry.
+pub const WORLD_FRAMES: [&str; 3] = ["map", "odom", "world"];
+
+/// Sanity limits on input objects.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Largest box side, metres.
+    pub max_dimension: f64,
+    /// Largest distance from the ego, metres.
+    pub max_range: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_dimension: 30.0,
+            max_range: 200.0,
+        }
+    }
+}
+
+/// The ego pose in the world frame, from odometry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EgoPose {
+    /// Position x in the world frame.
+    pub x: f64,
+    /// Position y in the world frame.
+    pub y: f64,
+    /// Heading in the world frame.
+    pub yaw: f64,
+}
+
+impl EgoPose {
+    /// From `nav_msgs/Odometry`; `None` when not finite.
+    pub fn from_odometry(o: &Odometry) -> Option<EgoPose> {
+        let p = &o.pose.pose.position;
+        let yaw = yaw_of(&o.pose.pose.orientation)?;
+        (p.x.is_finite() && p.y.is_finite()).then_some(EgoPose {
+            x: p.x,
+            y: p.y,
+            yaw,
+        })
+    }
+
+    /// A world point in base_link.
+    pub fn to_ego(&self, x: f64, y: f64) -> (f64, f64) {
+        let (s, c) = self.yaw.sin_cos();
+        let (dx, dy) = (x - self.x, y - self.y);
+        (c * dx + s * dy, -s * dx + c * dy)
+    }
+}
+
+/// Short name of an Autoware class label.
+pub fn category_name(label: u8) -> &'static str {
+    match label {
+        ObjectClassification::CAR => "car",
+        ObjectClassification::TRUCK => "truck",
+        ObjectClassification::BUS => "bus",
+        ObjectClassification::TRAILER => "trailer",
+        ObjectClassification::MOTORCYCLE => "motorcycle",
+        ObjectClassification::BICYCLE => "bicycle",
+        ObjectClassification::PEDESTRIAN => "pedestrian",
+        ObjectClassification::ANIMAL => "animal",
+        ObjectClassification::HAZARD => "hazard",
+        ObjectClassification::OVER_DRIVABLE => "over_drivable",
+        ObjectClassification::UNDER_DRIVABLE => "under_drivable",
+        _ => "unknown",
+    }
+}
+
+/// The most probable class of a list (unknown when empty).
+pub fn best_category(classes: &[ObjectClassification]) -> &'static str {
+    classes
+        .iter()
+        .filter(|c| c.probability.is_finite())
+        .max_by(|a, b| a.probability.total_cmp(&b.probability))
+        .map_or("unknown", |c| category_name(c.label))
+}
+
+/// Box (length, width, height) of a shape; a cylinder is its diameter both ways, a polygon
+/// its footprint's extent.
+pub fn box_of(shape: &Shape) -> (f64, f64, f64) {
+    let d = &shape.dimensions;
+    match shape.r#type {
+        Shape::CYLINDER => (d.x, d.x, d.z),
+        Shape::POLYGON if !shape.footprint.points.is_empty() => {
+            let xs = shape.footprint.points.iter().map(|p| f64::from(p.x));
+            let ys = shape.footprint.points.iter().map(|p| f64::from(p.y));
+            let span = |v: Vec<f64>| {
+                v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                    - v.iter().cloned().fold(f64::INFINITY, f64::min)
+            };
+            (span(xs.collect()), span(ys.collect()), d.z)
+        }
+        _ => (d.x, d.y, d.z),
+    }
+}
+
+fn convert(
+    o: &DetectedObject,
+    ego: Option<&EgoPose>,
+    limits: &Limits,
+) -> Result<WorldObject, &'static str> {
+    let pose = &o.kinematics.pose_with_covariance.pose;
+    let p = &pose.position;
+    if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+        return Err("non_finite_position");
+    }
+    let yaw = yaw_of(&pose.orientation).ok_or("bad_orientation")?;
+    let (l, w, h) = box_of(&o.shape);
+    let ok = |v: f64| v.is_finite() && v > 0.0 && v <= limits.max_dimension;
+    if !(ok(l) && ok(w) && h.is_finite() && (0.0..=limits.max_dimension).contains(&h)) {
+        return Err("bad_dimensions");
+    }
+    let ((x, y), yaw_ego) = match ego {
+        Some(e) => (e.to_ego(p.x, p.y), normalise_angle(yaw - e.yaw)),
+        None => ((p.x, p.y), yaw),
+    };
+    if x.hypot(y) > limits.max_range {
+        return Err("out_of_range");
+    }
+    // Autoware gives the twist in the object's own frame
+    let t = &o.kinematics.twist_with_covariance.twist.linear;
+    let (vx, vy) = if o.kinematics.has_twist {
+        if !(t.x.is_finite() && t.y.is_finite()) {
+            return Err("non_finite_twist");
+        }
+        let (s, c) = yaw_ego.sin_cos();
+        (c * t.x - s * t.y, s * t.x + c * t.y)
+    } else {
+        (0.0, 0.0)
+    };
+    let prob = if o.existence_probability.is_finite() {
+        o.existence_probability.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    Ok(WorldObject {
+        id: 0,
+        category: best_category(&o.classification).into(),
+        existence_probability: prob,
+        position: Point { x, y, z: p.z },
+        yaw: yaw_ego,
+        dimensions: Vector3 { x: l, y: w, z: h },
+        velocity: Vector3 {
+            x: vx,
+            y: vy,
+            z: 0.0,
+        },
+    })
+}
+
+/// Normalises one detection message. `ego` is the latest odometry pose, needed when the
+/// input is in a world frame.
+pub fn normalise(
+    msg: &DetectedObjects,
+    ego: Option<&EgoPose>,
+    limits: &Limits,
+) -> (WorldDetections, Drops) {
+    let mut drops = Drops::new();
+    let mut out = WorldDetections {
+        header: msg.header.clone(),
+        ..WorldDetections::default()
+    };
+    out.header.frame_id = "base_link".into();
+    let frame = msg.header.frame_id.as_str();
+    let transform = if EGO_FRAMES.contains(&frame) {
+        None
+    } else if WORLD_FRAMES.contains(&frame) {
+        match ego {
+            Some(e) => Some(e),
+            None => {
+                *drops.entry("no_odometry").or_default() += msg.objects.len() as u64;
+                out.dropped = msg.objects.len() as u32;
+                return (out, drops);
+            }
+        }
+    } else {
+        *drops.entry("unknown_frame").or_default() += msg.objects.len() as u64;
+        out.dropped = msg.objects.len() as u32;
+        return (out, drops);
+    };
+    for o in &msg.objects {
+        match convert(o, transform, limits) {
+            Ok(mut w) => {
+                w.id = out.objects.len() as u32;
+                out.objects.push(w);
+            }
+            Err(reason) => {
+                *drops.entry(reason).or_default() += 1;
+                out.dropped += 1;
+            }
+        }
+    }
+    (out, drops)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(x: f64, y: f64, label: u8) -> DetectedObject {
+        let mut o = DetectedObject::default();
+        o.kinematics.pose_with_covariance.pose.position.x = x;
+        o.kinematics.pose_with_covariance.pose.position.y = y;
+        o.shape.dimensions = Vector3 {
+            x: 4.5,
+            y: 1.9,
+            z: 1.6,
+        };
+        o.classification.push(ObjectClassification {
+            label,
+            probability: 0.9,
+        });
+        o.classification.push(ObjectClassification {
+            label: ObjectClassification::TRUCK,
+            probability: 0.1,
+        });
+        o.existence_probability = 0.8;
+        o
+    }
+
+    #[test]
+    fn ego_frame_objects_keep_position_and_get_ids() {
+        let mut m = DetectedObjects::default();
+        m.header.frame_id = "base_link".into();
+        m.header.stamp.sec = 3;
+        m.objects = vec![
+            det(10.0, 2.0, ObjectClassification::CAR),
+            det(f64::NAN, 0.0, 1),
+            det(5.0, -1.0, ObjectClassification::PEDESTRIAN),
+        ];
+        m.objects[2].shape.dimensions.x = 500.0;
+        m.objects.push(det(3.0, 0.0, ObjectClassification::BICYCLE));
+        let (out, drops) = normalise(&m, None, &Limits::default());
+        assert_eq!(out.header.stamp.sec, 3);
+        assert_eq!(out.objects.len(), 2);
+        assert_eq!(
+            (out.objects[0].id, out.objects[0].category.as_str()),
+            (0, "car")
+        );
+        assert_eq!(
+            (out.objects[1].id, out.objects[1].category.as_str()),
+            (1, "bicycle")
+        );
+        assert_eq!(out.objects[0].position.x, 10.0);
+        assert_eq!(out.dropped, 2);
+        assert_eq!(drops.get("non_finite_position"), Some(&1));
+        assert_eq!(drops.get("bad_dimensions"), Some(&1));
+    }
+
+    #[test]
+    fn map_frame_uses_odometry() {
+        let mut m = DetectedObjects::default();
+        m.header.frame_id = "map".into();
+        // object at world (100, 110), moving along its heading at 2 m/s
+        let mut o = det(100.0, 110.0, ObjectClassification::CAR);
+        o.kinematics.has_twist = true;
+        o.kinematics.twist_with_covariance.twist.linear.x = 2.0;
+        m.objects.push(o);
+        let (none, drops) = normalise(&m, None, &Limits::default());
+        assert!(none.objects.is_empty());
+        assert_eq!(drops.get("no_odometry"), Some(&1));
+        // ego at (100, 100) heading +y (yaw 90 deg): the object is 10 m ahead
+        let ego = EgoPose {
+            x: 100.0,
+            y: 100.0,
+            yaw: std::f64::consts::FRAC_PI_2,
+        };
+        let (out, _) = normalise(&m, Some(&ego), &Limits::default());
+        let w = &out.objects[0];
+        assert!((w.position.x - 10.0).abs() < 1e-9 && w.position.y.abs() < 1e-9);
+        // object yaw 0 in the world = -90 deg for the ego: it crosses to the right
+        assert!((w.yaw + std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        assert!(w.velocity.x.abs() < 1e-9 && (w.velocity.y + 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn unknown_frame_is_dropped() {
+        let mut m = DetectedObjects::default();
+        m.header.frame_id = "camera_0".into();
+        m.objects.push(det(1.0, 1.0, 1));
+        let (out, drops) = normalise(&m, None, &Limits::default());
+        assert_eq!((out.objects.len(), out.dropped), (0, 1));
+        assert_eq!(drops.get("unknown_frame"), Some(&1));
+    }
+}

@@ -1,0 +1,7 @@
+detection_adapter:
+  ros__parameters:
+    input_topic: /perception/object_recognition/detection/objects
+    odometry_topic: /localization/kinematic_state
+    output_topic: /agent_driver/world/detections
+    max_dimension: 30.0
+    max_range: 200.0
