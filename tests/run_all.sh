@@ -64,7 +64,9 @@ step "interop: rclpy, cyclonedds, ament layout (in netns)" interop
 bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
 step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
 if [ $quick -eq 0 ]; then
-  step "LLM: real llama.cpp peer" "$repo/tests/llm/run_llama_test.sh"
+  # the llm crate does not use RustDDS, so the patched target dir's artifacts serve it
+  llama_peer() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/llm/run_llama_test.sh"; }
+  step "LLM: real llama.cpp peer" llama_peer
 fi
 
 printf '\n'
