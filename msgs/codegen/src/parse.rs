@@ -261,14 +261,9 @@ fn is_valid_type_name(name: &str) -> bool {
     matches!(chars.next(), Some('A'..='Z')) && name.chars().all(|c| c.is_ascii_alphanumeric())
 }
 
+/// Package names follow the same rule as field names (REP 144).
 fn is_valid_package_name(name: &str) -> bool {
-    let mut chars = name.chars();
-    matches!(chars.next(), Some('a'..='z'))
-        && name
-            .chars()
-            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
-        && !name.ends_with('_')
-        && !name.contains("__")
+    is_valid_field_name(name)
 }
 
 /// Removes a `#` comment unless the `#` sits inside a quoted string.
