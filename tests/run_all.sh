@@ -40,10 +40,12 @@ export AGENT_DRIVER_BIN_DIR="$repo/target/rustdds-patched/debug"
 export CARGO_TERM_COLOR=never
 
 step "cargo fmt --check" cargo fmt --all --check
-# Stock RustDDS: proves a plain build works without the set-up.
+# Stock RustDDS: proves a plain build works without the set-up, and (--locked) that
+# Cargo.lock is up to date. The patched builds below cannot take --locked: the
+# [patch] rewrites the lock, which cargo_patched.sh restores afterwards.
 step "cargo clippy (stock RustDDS)" cargo clippy --workspace --all-targets --locked -q -- -D warnings
-step "build (patched RustDDS)" "$cargo_p" build --workspace --bins --examples --locked -q
-step "cargo test (unit, no DDS)" "$cargo_p" test --workspace --locked -q
+step "build (patched RustDDS)" "$cargo_p" build --workspace --bins --examples -q
+step "cargo test (unit, no DDS)" "$cargo_p" test --workspace -q
 step "python test env" "$repo/tests/setup_env.sh"
 debian_ws="$repo/build/debian_rosidl_ws"
 debian_check() { rm -rf "$debian_ws"; "$repo/tests/check_interfaces_debian.sh" --workspace "$debian_ws"; }
@@ -52,7 +54,7 @@ step "interfaces: Debian rosidl + colcon (Humble-era)" debian_check
 step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test --no-install --reuse "$debian_ws"
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
 # the DDS tests of the runtime are #[ignore]d so a plain `cargo test` never starts DDS
-dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime --locked -q -- --ignored; }
+dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -q -- --ignored; }
 step "cargo test (DDS, in netns)" dds_tests
 interop() {
   need_netns || return 1
