@@ -52,17 +52,21 @@ pub struct Hit {
     pub score: f64,
 }
 
-// Columns are processed four at a time into four accumulators: floating-point sums are
+// Columns are processed eight at a time into eight accumulators: floating-point sums are
 // not reassociated by the compiler, so independent lanes are what lets it use SIMD.
-const LANES: usize = 4;
+const LANES: usize = 8;
 
-/// The keys of every stored experience as one row-major matrix (rows padded to a
-/// multiple of 4 with zeros), plus running column sums for standardisation.
+/// The keys of every stored experience as one row-major `f32` matrix (rows padded to a
+/// multiple of 8 with zeros), plus running column sums for standardisation.
+///
+/// `f32` because the scan is memory-bound: half the bytes is about half the time, and
+/// seven significant digits are far finer than the keys' sensor precision. Distances that
+/// differ only beyond that precision rank as ties (store order).
 #[derive(Debug, Clone)]
 pub struct KeyIndex {
     history_dim: usize,
     stride: usize,
-    data: Vec<f64>,
+    data: Vec<f32>,
     ids: Vec<i64>,
     sum: Vec<f64>,
     sum_sq: Vec<f64>,
@@ -113,10 +117,9 @@ impl KeyIndex {
         self.sum.len()
     }
 
-    fn write_row(&self, key: &ExperienceKey, out: &mut Vec<f64>) {
-        out.extend_from_slice(&key.ego);
-        out.extend_from_slice(&key.goal);
-        out.extend_from_slice(&key.history);
+    fn write_row(&self, key: &ExperienceKey, out: &mut Vec<f32>) {
+        let values = key.ego.iter().chain(&key.goal).chain(&key.history);
+        out.extend(values.map(|&v| v as f32));
         out.resize(out.len() + self.stride - self.dim(), 0.0);
     }
 
@@ -126,7 +129,8 @@ impl KeyIndex {
         let start = self.data.len();
         let mut data = std::mem::take(&mut self.data);
         self.write_row(key, &mut data);
-        for (j, v) in data[start..start + self.dim()].iter().enumerate() {
+        for (j, &v) in data[start..start + self.dim()].iter().enumerate() {
+            let v = f64::from(v);
             self.sum[j] += v;
             self.sum_sq[j] += v * v;
         }
@@ -181,57 +185,123 @@ impl KeyIndex {
         cfg: &SearchConfig,
     ) -> Result<Vec<Hit>, RecordError> {
         query.validate(self.history_dim)?;
-        let weights = self.column_weights(cfg);
+        let weights: Vec<f32> = self
+            .column_weights(cfg)
+            .into_iter()
+            .map(|w| w as f32)
+            .collect();
         let mut q = Vec::with_capacity(self.stride);
         self.write_row(query, &mut q);
         Ok(self.top_k_prepared(&q, &weights, k))
     }
 
-    fn top_k_prepared(&self, q: &[f64], w: &[f64], k: usize) -> Vec<Hit> {
+    fn top_k_prepared(&self, q: &[f32], w: &[f32], k: usize) -> Vec<Hit> {
         let k = k.min(self.len());
         if k == 0 {
             return Vec::new();
         }
-        // The best k so far, ascending by (distance, row).
-        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
-        let mut worst = f64::INFINITY;
-        for (row, x) in self.data.chunks_exact(self.stride).enumerate() {
-            let d = weighted_sq_distance(x, q, w);
-            // Strictly less: an equal distance at a later row loses the tie.
-            if best.len() < k || d < worst {
-                let pos = best.partition_point(|&(bd, _)| bd <= d);
-                best.insert(pos, (d, row));
-                best.truncate(k);
-                if best.len() == k {
-                    worst = best[k - 1].0;
-                }
-            }
-        }
+        // Rows, query and weights as blocks of 4 lanes; a fixed row length (the common
+        // history sizes) lets the compiler unroll the row completely.
+        let blocks = |v: &[f32]| -> Vec<[f32; LANES]> {
+            v.chunks_exact(LANES)
+                .map(|c| c.try_into().expect("padded to LANES"))
+                .collect()
+        };
+        let (qb, wb) = (blocks(q), blocks(w));
+        let best = match self.stride / LANES {
+            2 => scan::<2>(&self.data, &qb, &wb, k),
+            3 => scan::<3>(&self.data, &qb, &wb, k),
+            4 => scan::<4>(&self.data, &qb, &wb, k),
+            5 => scan::<5>(&self.data, &qb, &wb, k),
+            _ => scan_dyn(&self.data, &qb, &wb, k),
+        };
         best.into_iter()
-            .map(|(distance, row)| Hit {
-                row,
-                id: self.ids[row],
-                distance,
-                score: (-distance).exp(),
+            .map(|(distance, row)| {
+                let distance = f64::from(distance);
+                Hit {
+                    row,
+                    id: self.ids[row],
+                    distance,
+                    score: (-distance).exp(),
+                }
             })
             .collect()
     }
 }
 
-#[inline]
-fn weighted_sq_distance(x: &[f64], q: &[f64], w: &[f64]) -> f64 {
-    let mut acc = [0.0_f64; LANES];
-    for ((xc, qc), wc) in x
-        .chunks_exact(LANES)
-        .zip(q.chunks_exact(LANES))
-        .zip(w.chunks_exact(LANES))
-    {
-        for l in 0..LANES {
-            let diff = xc[l] - qc[l];
-            acc[l] += wc[l] * diff * diff;
+/// Keeps the best `k` (distance, row) pairs, ascending; ties keep the lower row.
+struct TopK {
+    k: usize,
+    best: Vec<(f32, usize)>,
+    worst: f32,
+}
+
+impl TopK {
+    fn new(k: usize) -> Self {
+        Self {
+            k,
+            best: Vec::with_capacity(k + 1),
+            worst: f32::INFINITY,
         }
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3])
+
+    #[inline]
+    fn offer(&mut self, d: f32, row: usize) {
+        // Strictly less: an equal distance at a later row loses the tie.
+        if self.best.len() < self.k || d < self.worst {
+            let pos = self.best.partition_point(|&(bd, _)| bd <= d);
+            self.best.insert(pos, (d, row));
+            self.best.truncate(self.k);
+            if self.best.len() == self.k {
+                self.worst = self.best[self.k - 1].0;
+            }
+        }
+    }
+}
+
+#[inline]
+fn lanes_sum(acc: [f32; LANES]) -> f32 {
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
+fn scan<const B: usize>(
+    data: &[f32],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
+    let q: &[[f32; LANES]; B] = q.try_into().expect("query has B blocks");
+    let w: &[[f32; LANES]; B] = w.try_into().expect("weights have B blocks");
+    let mut top = TopK::new(k);
+    for (row, x) in data.chunks_exact(B * LANES).enumerate() {
+        let mut acc = [0.0_f32; LANES];
+        for b in 0..B {
+            let xb: &[f32; LANES] = x[b * LANES..(b + 1) * LANES]
+                .try_into()
+                .expect("LANES values");
+            for l in 0..LANES {
+                let diff = xb[l] - q[b][l];
+                acc[l] += w[b][l] * diff * diff;
+            }
+        }
+        top.offer(lanes_sum(acc), row);
+    }
+    top.best
+}
+
+fn scan_dyn(data: &[f32], q: &[[f32; LANES]], w: &[[f32; LANES]], k: usize) -> Vec<(f32, usize)> {
+    let mut top = TopK::new(k);
+    for (row, x) in data.chunks_exact(q.len() * LANES).enumerate() {
+        let mut acc = [0.0_f32; LANES];
+        for ((xc, qb), wb) in x.chunks_exact(LANES).zip(q).zip(w) {
+            for l in 0..LANES {
+                let diff = xc[l] - qb[l];
+                acc[l] += wb[l] * diff * diff;
+            }
+        }
+        top.offer(lanes_sum(acc), row);
+    }
+    top.best
 }
 
 #[cfg(test)]
@@ -273,11 +343,11 @@ mod tests {
         assert_eq!(hits[0].score, 1.0);
         // row 0: ego diff 1, history diff 0.5 -> 1 + 0.25
         assert_eq!(hits[1].id, 100);
-        assert!((hits[1].distance - 1.25).abs() < 1e-12);
-        assert!((hits[1].score - (-1.25f64).exp()).abs() < 1e-12);
+        assert_eq!(hits[1].distance, 1.25);
+        assert_eq!(hits[1].score, (-1.25f64).exp());
         // row 2: ego diff 1, goal differs in two places (10 * 2), history 0.25 -> 21.25
         assert_eq!(hits[2].id, 102);
-        assert!((hits[2].distance - 21.25).abs() < 1e-12);
+        assert_eq!(hits[2].distance, 21.25);
     }
 
     #[test]
@@ -389,11 +459,65 @@ mod tests {
     }
 
     #[test]
+    fn every_row_length_agrees_with_brute_force() {
+        // History sizes that hit each unrolled width and the generic loop.
+        for history_dim in [1, 6, 10, 14, 18, 30] {
+            let mut ix = KeyIndex::new(history_dim);
+            let mut seed = 0x9e37_79b9_u64;
+            let mut next = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (seed >> 33) as f64 / (1u64 << 31) as f64
+            };
+            let mut keys = Vec::new();
+            for _ in 0..50 {
+                let k = ExperienceKey {
+                    ego: (0..9).map(|_| next()).collect(),
+                    goal: (0..3).map(|_| next()).collect(),
+                    history: (0..history_dim).map(|_| next()).collect(),
+                };
+                keys.push(k);
+            }
+            for (i, k) in keys.iter().enumerate() {
+                ix.push(i as i64, k).unwrap();
+            }
+            let q = keys[7].clone();
+            let brute = |k: &ExperienceKey| -> f64 {
+                let sq = |a: &[f64], b: &[f64]| -> f64 {
+                    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+                };
+                sq(&k.ego, &q.ego) + 10.0 * sq(&k.goal, &q.goal) + sq(&k.history, &q.history)
+            };
+            let mut want: Vec<(f64, i64)> = keys
+                .iter()
+                .enumerate()
+                .map(|(i, k)| (brute(k), i as i64))
+                .collect();
+            want.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let hits = ix.top_k(&q, 5, &SearchConfig::default()).unwrap();
+            for (h, (d, id)) in hits.iter().zip(&want) {
+                assert_eq!(h.id, *id, "history_dim {history_dim}");
+                assert!(
+                    (h.distance - d).abs() < 1e-5 * d.max(1.0),
+                    "history_dim {history_dim}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn padding_columns_have_zero_weight() {
         let ix = KeyIndex::new(10);
         let w = ix.column_weights(&SearchConfig::default());
         assert_eq!(w.len(), 24);
         assert_eq!(&w[22..], &[0.0, 0.0]);
+        assert_eq!(
+            KeyIndex::new(20)
+                .column_weights(&SearchConfig::default())
+                .len(),
+            32
+        );
         assert_eq!(w[8], 1.0);
         assert_eq!(w[9], 10.0);
         assert_eq!(w[12], 1.0);
