@@ -91,7 +91,7 @@ fn stage_one(c: &mut Criterion) {
     let mut group = c.benchmark_group("stage_one_top3");
     let mut qrng = Rng(7);
     let queries: Vec<ExperienceKey> = (0..64).map(|_| key(&mut qrng)).collect();
-    for (name, n) in [("25k", 25_000), ("1m", 1_000_000)] {
+    for (name, n) in [("1k", 1_000), ("25k", 25_000), ("1m", 1_000_000)] {
         let ix = index(n);
         for (label, cfg) in [
             ("raw", SearchConfig::default()),

@@ -66,7 +66,7 @@ const LANES: usize = 8;
 pub struct KeyIndex {
     history_dim: usize,
     stride: usize,
-    data: Vec<f32>,
+    data: Vec<[f32; LANES]>,
     ids: Vec<i64>,
     sum: Vec<f64>,
     sum_sq: Vec<f64>,
@@ -89,7 +89,7 @@ impl KeyIndex {
 
     /// Reserves room for `n` more rows.
     pub fn reserve(&mut self, n: usize) {
-        self.data.reserve(n * self.stride);
+        self.data.reserve(n * self.stride / LANES);
         self.ids.reserve(n);
     }
 
@@ -126,15 +126,14 @@ impl KeyIndex {
     /// Appends a validated key.
     pub fn push(&mut self, id: i64, key: &ExperienceKey) -> Result<(), RecordError> {
         key.validate(self.history_dim)?;
-        let start = self.data.len();
-        let mut data = std::mem::take(&mut self.data);
-        self.write_row(key, &mut data);
-        for (j, &v) in data[start..start + self.dim()].iter().enumerate() {
+        let mut row = Vec::with_capacity(self.stride);
+        self.write_row(key, &mut row);
+        for (j, &v) in row[..self.dim()].iter().enumerate() {
             let v = f64::from(v);
             self.sum[j] += v;
             self.sum_sq[j] += v * v;
         }
-        self.data = data;
+        self.data.extend(blocks(&row));
         self.ids.push(id);
         Ok(())
     }
@@ -200,13 +199,8 @@ impl KeyIndex {
         if k == 0 {
             return Vec::new();
         }
-        // Rows, query and weights as blocks of 4 lanes; a fixed row length (the common
-        // history sizes) lets the compiler unroll the row completely.
-        let blocks = |v: &[f32]| -> Vec<[f32; LANES]> {
-            v.chunks_exact(LANES)
-                .map(|c| c.try_into().expect("padded to LANES"))
-                .collect()
-        };
+        // A fixed row length (the common history sizes) lets the compiler unroll and
+        // vectorise the row completely.
         let (qb, wb) = (blocks(q), blocks(w));
         let best = match self.stride / LANES {
             2 => scan::<2>(&self.data, &qb, &wb, k),
@@ -227,6 +221,13 @@ impl KeyIndex {
             })
             .collect()
     }
+}
+
+/// Splits a padded row into blocks of [`LANES`].
+fn blocks(v: &[f32]) -> Vec<[f32; LANES]> {
+    v.chunks_exact(LANES)
+        .map(|c| c.try_into().expect("padded to LANES"))
+        .collect()
 }
 
 /// Keeps the best `k` (distance, row) pairs, ascending; ties keep the lower row.
@@ -265,7 +266,7 @@ fn lanes_sum(acc: [f32; LANES]) -> f32 {
 }
 
 fn scan<const B: usize>(
-    data: &[f32],
+    data: &[[f32; LANES]],
     q: &[[f32; LANES]],
     w: &[[f32; LANES]],
     k: usize,
@@ -273,14 +274,12 @@ fn scan<const B: usize>(
     let q: &[[f32; LANES]; B] = q.try_into().expect("query has B blocks");
     let w: &[[f32; LANES]; B] = w.try_into().expect("weights have B blocks");
     let mut top = TopK::new(k);
-    for (row, x) in data.chunks_exact(B * LANES).enumerate() {
+    for (row, x) in data.chunks_exact(B).enumerate() {
+        let x: &[[f32; LANES]; B] = x.try_into().expect("rows have B blocks");
         let mut acc = [0.0_f32; LANES];
         for b in 0..B {
-            let xb: &[f32; LANES] = x[b * LANES..(b + 1) * LANES]
-                .try_into()
-                .expect("LANES values");
             for l in 0..LANES {
-                let diff = xb[l] - q[b][l];
+                let diff = x[b][l] - q[b][l];
                 acc[l] += w[b][l] * diff * diff;
             }
         }
@@ -289,11 +288,16 @@ fn scan<const B: usize>(
     top.best
 }
 
-fn scan_dyn(data: &[f32], q: &[[f32; LANES]], w: &[[f32; LANES]], k: usize) -> Vec<(f32, usize)> {
+fn scan_dyn(
+    data: &[[f32; LANES]],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
     let mut top = TopK::new(k);
-    for (row, x) in data.chunks_exact(q.len() * LANES).enumerate() {
+    for (row, x) in data.chunks_exact(q.len()).enumerate() {
         let mut acc = [0.0_f32; LANES];
-        for ((xc, qb), wb) in x.chunks_exact(LANES).zip(q).zip(w) {
+        for ((xc, qb), wb) in x.iter().zip(q).zip(w) {
             for l in 0..LANES {
                 let diff = xc[l] - qb[l];
                 acc[l] += wb[l] * diff * diff;
