@@ -53,8 +53,9 @@ step "interfaces: Debian rosidl + colcon (Humble-era)" debian_check
 # the malformed copies are rebuilt in the workspace of the check above
 step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test --no-install --reuse "$debian_ws"
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
-# the DDS tests of the runtime are #[ignore]d so a plain `cargo test` never starts DDS
-dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -q -- --ignored; }
+# DDS tests (runtime; memory_service SIGKILL durability) are #[ignore]d so a plain
+# `cargo test` never starts DDS
+dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -p agent_driver_memory_service -q -- --ignored; }
 step "cargo test (DDS, in netns)" dds_tests
 interop() {
   need_netns || return 1
