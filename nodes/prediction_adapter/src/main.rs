@@ -1,13 +1,11 @@
 //! `prediction_adapter` executable: PredictedObjects -> `/agent_driver/world/predictions`,
 //! dropped items counted on `/diagnostics`.
 
-use std::time::Duration;
-
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldPredictions;
 use agent_driver_interfaces::autoware_perception_msgs::msg::PredictedObjects;
 use agent_driver_prediction_adapter::{normalise, Resample};
-use agent_driver_runtime::diagnostics::{Diagnostics, Level};
-use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::relay::run_normaliser;
+use agent_driver_runtime::{logging, ParamSchema, ParamSpec, RosArgs, RosNode};
 use anyhow::Context as _;
 
 #[tokio::main]
@@ -40,26 +38,9 @@ async fn main() -> anyhow::Result<()> {
         max_steps: max_steps as usize,
         max_range: node.param("max_range")?,
     };
-    let sub = node.subscription::<PredictedObjects>(&input, qos::default())?;
-    let publisher = node.publisher::<WorldPredictions>(&output, qos::default())?;
-    let diagnostics = Diagnostics::new(&node, "normalise")?;
-    let builder = diagnostics.builder().clone();
-    let converted = diagnostics.counter("converted");
-    diagnostics.spawn_periodic(Duration::from_secs(1), || (Level::Ok, "running".into()));
-    loop {
-        let msg = tokio::select! {
-            _ = node.wait_for_shutdown() => break,
-            (msg, _info) = sub.recv() => msg,
-        };
-        let (out, drops) = normalise(&msg, &r);
-        for (reason, n) in &drops {
-            builder.counter(&format!("dropped_{reason}")).add(*n);
-            tracing::warn!("dropped {n} item(s): {reason}");
-        }
-        converted.inc();
-        if let Err(e) = publisher.publish(out).await {
-            tracing::warn!("publish on {output}: {e}");
-        }
-    }
+    run_normaliser::<PredictedObjects, WorldPredictions, _>(&node, &input, &output, |msg| {
+        normalise(msg, &r)
+    })
+    .await?;
     Ok(())
 }

@@ -54,6 +54,7 @@ pub mod node;
 pub mod param_services;
 pub mod params;
 pub mod qos;
+pub mod relay;
 pub mod shutdown;
 pub mod value;
 
