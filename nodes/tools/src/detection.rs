@@ -108,21 +108,13 @@ fn report(
     if sort_by_forward {
         chosen.sort_by(|a, b| forward(a.position).total_cmp(&forward(b.position)));
     }
-    if chosen.is_empty() {
-        return ToolOutput {
-            text: format!("None: no object {what}."),
-            json: json!({"objects": []}),
-        };
-    }
-    let mut text = String::from(header);
-    for o in &chosen {
-        text.push('\n');
-        text.push_str(&object_line(p, o));
-    }
-    ToolOutput {
-        text,
-        json: json!({"objects": chosen.iter().map(|o| object_json(p, o)).collect::<Vec<_>>()}),
-    }
+    ToolOutput::listing(
+        &chosen,
+        header,
+        format!("None: no object {what}."),
+        |o| object_line(p, o),
+        |o| object_json(p, o),
+    )
 }
 
 /// Objects ahead in the ego's lane, nearest first.

@@ -55,6 +55,32 @@ impl ToolOutput {
             json: json!({"available": false}),
         }
     }
+
+    /// Lists `items` under `header`, one line each, with `{"objects": [...]}` as JSON;
+    /// with no items, a "None" line: `none_text` is the whole sentence.
+    pub(crate) fn listing<T>(
+        items: &[T],
+        header: &str,
+        none_text: String,
+        line: impl Fn(&T) -> String,
+        to_json: impl Fn(&T) -> Value,
+    ) -> ToolOutput {
+        if items.is_empty() {
+            return ToolOutput {
+                text: none_text,
+                json: json!({"objects": []}),
+            };
+        }
+        let mut text = String::from(header);
+        for item in items {
+            text.push('\n');
+            text.push_str(&line(item));
+        }
+        ToolOutput {
+            text,
+            json: json!({"objects": items.iter().map(to_json).collect::<Vec<_>>()}),
+        }
+    }
 }
 
 /// The paper's four neural modules, by which the menu is grouped.

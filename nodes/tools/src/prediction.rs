@@ -97,21 +97,13 @@ fn report(
         return ToolOutput::unavailable("predictions");
     };
     let chosen: Vec<&Prediction> = preds.iter().filter(|x| select(x)).collect();
-    if chosen.is_empty() {
-        return ToolOutput {
-            text: format!("None: no predicted object {what}."),
-            json: json!({"objects": []}),
-        };
-    }
-    let mut text = String::from(header);
-    for pred in &chosen {
-        text.push('\n');
-        text.push_str(&trajectory_line(p, pred));
-    }
-    ToolOutput {
-        text,
-        json: json!({"objects": chosen.iter().map(|x| trajectory_json(p, x)).collect::<Vec<_>>()}),
-    }
+    ToolOutput::listing(
+        &chosen,
+        header,
+        format!("None: no predicted object {what}."),
+        |x| trajectory_line(p, x),
+        |x| trajectory_json(p, x),
+    )
 }
 
 /// Future of the objects ahead in the ego lane (same window as the leading detection).
