@@ -1,0 +1,49 @@
+//! `agent_driver`: the one command-line tool of the project. Each subcommand is a thin
+//! shell over a library crate, so the logic stays testable without this binary.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// agent_driver: an LLM-agent motion planner as a ROS 2 node graph.
+#[derive(Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// The subcommands, one per job.
+#[derive(Subcommand)]
+enum Command {
+    /// Summarise a rosbag2 (MCAP) bag like `ros2 bag info`; exits 2 for a damaged bag.
+    Info {
+        /// Bag directory or .mcap file.
+        bag: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info { bag } => info(&bag),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn info(bag: &std::path::Path) -> anyhow::Result<ExitCode> {
+    let info = agent_driver_bag::bag_info(bag)?;
+    print!("{info}");
+    Ok(if info.damage.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
+}
