@@ -1,0 +1,174 @@
+//! Property: no plan, frame or parameter set makes `reflect` panic, and its outcome keeps
+//! its own invariants.
+
+use agent_driver_reflection::{reflect, ReflectionParams};
+use agent_driver_tools::frame::{Frame, Mode, Object, OccupancyForecast, Prediction, Vec2};
+use agent_driver_tools::grid::{Grid, GridMeta};
+use proptest::prelude::*;
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -12.0f64..12.0,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => Just(-0.0),
+        1 => Just(1e300),
+        1 => Just(-1e-300),
+    ]
+}
+
+fn any_vec2() -> impl Strategy<Value = Vec2> {
+    (any_f64(), any_f64()).prop_map(|(x, y)| Vec2::new(x, y))
+}
+
+fn any_grid() -> impl Strategy<Value = Grid> {
+    (
+        1usize..40,
+        1usize..40,
+        0.05f64..2.0,
+        -15.0f64..0.0,
+        -15.0f64..0.0,
+        -4.0f64..4.0,
+        any::<u64>(),
+    )
+        .prop_map(|(w, h, res, ox, oy, yaw, seed)| {
+            let mut s = seed | 1;
+            let data = (0..w * h)
+                .map(|_| {
+                    s ^= s << 13;
+                    s ^= s >> 7;
+                    s ^= s << 17;
+                    match s % 5 {
+                        0 => f32::NAN,
+                        1 | 2 => 0.0,
+                        _ => (s >> 40) as f32 / (1u64 << 24) as f32,
+                    }
+                })
+                .collect();
+            let meta = GridMeta {
+                resolution: res,
+                width: w,
+                height: h,
+                origin: Vec2::new(ox, oy),
+                origin_yaw: yaw,
+            };
+            Grid::new(meta, data).expect("finite metadata")
+        })
+}
+
+fn any_object() -> impl Strategy<Value = (Object, Option<Prediction>)> {
+    (
+        0u32..6,
+        any_vec2(),
+        any_f64(),
+        any_f64(),
+        any_f64(),
+        prop::option::of((any_f64(), prop::collection::vec(any_vec2(), 0..14))),
+    )
+        .prop_map(|(id, position, yaw, length, width, pred)| {
+            let object = Object {
+                id,
+                category: "car".into(),
+                position,
+                yaw,
+                length,
+                width,
+                velocity: Vec2::default(),
+            };
+            let prediction = pred.map(|(time_step, waypoints)| Prediction {
+                object_id: id,
+                category: "car".into(),
+                position,
+                modes: vec![Mode {
+                    confidence: 1.0,
+                    time_step,
+                    waypoints,
+                }],
+            });
+            (object, prediction)
+        })
+}
+
+fn any_frame() -> impl Strategy<Value = Frame> {
+    (
+        prop::option::of(prop::collection::vec(any_object(), 0..6)),
+        prop::option::of((
+            prop::collection::vec(any_f64(), 0..6),
+            prop::collection::vec(any_grid(), 0..4),
+        )),
+    )
+        .prop_map(|(objects, occupancy)| {
+            let (objects, predictions) = match objects {
+                Some(v) => {
+                    let (o, p): (Vec<_>, Vec<_>) = v.into_iter().unzip();
+                    (Some(o), Some(p.into_iter().flatten().collect()))
+                }
+                None => (None, None),
+            };
+            Frame {
+                objects,
+                predictions,
+                occupancy: occupancy.map(|(times, grids)| OccupancyForecast { times, grids }),
+                map: None,
+            }
+        })
+}
+
+fn any_params() -> impl Strategy<Value = ReflectionParams> {
+    (
+        prop_oneof![3 => Just(1.265), 1 => any_f64()],
+        prop_oneof![3 => Just(7.89), 1 => any_f64(), 1 => Just(1e6)],
+        prop_oneof![3 => Just(5.0), 1 => any_f64()],
+        prop_oneof![3 => Just(0.0), 1 => any_f64()],
+        0usize..40,
+        any::<bool>(),
+        any::<bool>(),
+    )
+        .prop_map(
+            |(sigma, alpha, radius_m, margin_m, max_iterations, object_cells, both)| {
+                let mut p = ReflectionParams {
+                    sigma,
+                    alpha,
+                    radius_m,
+                    margin_m,
+                    max_iterations,
+                    object_cells,
+                    ..ReflectionParams::default()
+                };
+                p.collision.require_both = both;
+                p
+            },
+        )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 600, ..ProptestConfig::default() })]
+
+    #[test]
+    fn reflect_never_panics(
+        frame in any_frame(),
+        plan in prop::array::uniform6(any_vec2()),
+        params in any_params(),
+    ) {
+        let out = reflect(&frame, &plan, &params);
+        prop_assert_eq!(out.collided_before, !out.colliding_steps_before.is_empty());
+        prop_assert_eq!(out.collided_after, !out.colliding_steps_after.is_empty());
+        prop_assert!(!out.detail.is_empty());
+        if out.optimised {
+            prop_assert!(out.waypoints.iter().all(|w| w.is_finite()));
+            prop_assert!(out.collided_before);
+            prop_assert!(out.cost_after <= out.cost_before, "{} > {}", out.cost_after, out.cost_before);
+            prop_assert!(out.iterations <= params.max_iterations);
+        } else {
+            for (got, given) in out.waypoints.iter().zip(&plan) {
+                prop_assert_eq!(got.x.to_bits(), given.x.to_bits());
+                prop_assert_eq!(got.y.to_bits(), given.y.to_bits());
+            }
+            prop_assert_eq!(out.collided_before, out.collided_after);
+        }
+        if plan.iter().any(|w| !w.is_finite()) {
+            prop_assert!(!out.checked && out.collided_before);
+        }
+    }
+}
