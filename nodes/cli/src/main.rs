@@ -22,12 +22,22 @@ enum Command {
         /// Bag directory or .mcap file.
         bag: PathBuf,
     },
+    /// Generate scenario bags with the deterministic simulator (see docs/bags.md).
+    Generate(agent_driver_scenario::GenerateArgs),
+    /// Score recorded plans (and baselines) against a scenario bag: L2 and collision rate,
+    /// ST-P3 and UniAD conventions (see docs/eval.md).
+    Eval(agent_driver_eval::EvalArgs),
+    /// Start and supervise the node graph without ROS 2's launch system (see docs/launch.md).
+    Launch(agent_driver_launcher::LaunchArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { bag } => info(&bag),
+        Command::Generate(args) => agent_driver_scenario::run(&args).map(|()| ExitCode::SUCCESS),
+        Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Launch(args) => agent_driver_launcher::run(&args),
     };
     match result {
         Ok(code) => code,
