@@ -2,46 +2,108 @@
 //! `/agent_driver/call_tool` and `/agent_driver/list_tools`.
 
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use agent_driver_interfaces::agent_driver_msgs::msg::{
     WorldDetections, WorldMap, WorldOccupancy, WorldPredictions,
 };
-use agent_driver_interfaces::agent_driver_msgs::srv::{CallTool, ListTools};
+use agent_driver_interfaces::agent_driver_msgs::srv::{
+    CallTool, CallToolRequest, CallToolResponse, ListTools,
+};
 use agent_driver_interfaces::RosMessage;
 use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
-use agent_driver_tool_server::{handle_call, handle_list, FrameRing, Parts};
+use agent_driver_tool_server::{
+    handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing, Lookup,
+};
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use anyhow::Context as _;
+use tokio::sync::Notify;
 
-type Ring = Arc<Mutex<FrameRing>>;
-
-fn lock(r: &Ring) -> std::sync::MutexGuard<'_, FrameRing> {
-    r.lock().unwrap_or_else(|p| p.into_inner())
+/// The ring and a wake-up for calls waiting on a frame that has not arrived.
+#[derive(Clone)]
+struct Shared {
+    ring: Arc<Mutex<FrameRing>>,
+    arrived: Arc<Notify>,
 }
 
-/// Stores each message of `topic` into the ring under its header stamp.
+impl Shared {
+    fn lock(&self) -> std::sync::MutexGuard<'_, FrameRing> {
+        self.ring.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// Converts each message of `topic` into the ring (once, on arrival) under its stamp.
 fn spawn_sub<T: RosMessage>(
     node: &RosNode,
     topic: &str,
-    ring: Ring,
-    store: fn(&mut Parts, T),
-    stamp: fn(&T) -> agent_driver_interfaces::builtin_interfaces::msg::Time,
+    shared: Shared,
+    insert: fn(&mut FrameRing, &T) -> Vec<String>,
 ) -> anyhow::Result<()> {
     let sub = node.subscription::<T>(topic, qos::default())?;
     let node = node.clone();
+    let topic = topic.to_string();
     tokio::spawn(async move {
         loop {
             let msg = tokio::select! {
                 _ = node.wait_for_shutdown() => break,
                 (msg, _) = sub.recv() => msg,
             };
-            let s = stamp(&msg);
-            store(lock(&ring).entry(&s), msg);
+            let problems = insert(&mut shared.lock(), &msg);
+            for p in problems {
+                tracing::warn!("{topic}: {p}");
+            }
+            shared.arrived.notify_waiters();
         }
     });
     Ok(())
+}
+
+/// Answers one call: at once when its frame's needed parts are held, else after waiting
+/// up to `wait` for them; a stamp with nothing held then gets ok = false.
+async fn call(
+    registry: &ToolRegistry,
+    shared: &Shared,
+    wait: Duration,
+    req: &CallToolRequest,
+) -> CallToolResponse {
+    let Some(needed) = parts_needed(registry, &req.function_name) else {
+        return request_error(registry, req).unwrap_or_default();
+    };
+    let lookup = shared.lock().lookup(&req.frame_stamp, needed);
+    if let Lookup::Ready(f) = lookup {
+        return handle_call(registry, Ok(&f), req);
+    }
+    // Not there yet: a request no frame can make valid is answered without waiting.
+    if let Some(bad) = request_error(registry, req) {
+        return bad;
+    }
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        // Registered before the check, so an arrival in between is not missed.
+        let arrived = shared.arrived.notified();
+        let lookup = shared.lock().lookup(&req.frame_stamp, needed);
+        match lookup {
+            Lookup::Ready(f) => return handle_call(registry, Ok(&f), req),
+            Lookup::Partial { frame, missing } if tokio::time::Instant::now() >= deadline => {
+                // What has arrived is answered; the function names what is missing.
+                tracing::debug!(
+                    "frame {}: answering without {:?}",
+                    stamp_text(stamp_key(&req.frame_stamp)),
+                    missing.names()
+                );
+                return handle_call(registry, Ok(&frame), req);
+            }
+            Lookup::Absent if tokio::time::Instant::now() >= deadline => {
+                let text = shared
+                    .lock()
+                    .absent_error(&req.frame_stamp, wait.as_millis() as u64);
+                return handle_call(registry, Err(text), req);
+            }
+            _ => {}
+        }
+        let _ = tokio::time::timeout_at(deadline, arrived).await;
+    }
 }
 
 #[tokio::main]
@@ -53,8 +115,21 @@ async fn main() -> anyhow::Result<()> {
         .schema(
             ParamSchema::new()
                 .param(ParamSpec::new("text_frame", "paper").one_of(&["paper", "rep103"]))
-                .param(ParamSpec::new("ring_size", 20_i64).range_i64(1, 200))
-                .param(ParamSpec::new("frame_wait_ms", 200_i64).range_i64(0, 5000))
+                .param(
+                    ParamSpec::new("ring_size", 20_i64)
+                        .range_i64(1, 200)
+                        .description("stamps held (the oldest is evicted first)"),
+                )
+                .param(
+                    ParamSpec::new("ring_max_mb", 100_i64)
+                        .range_i64(1, 4096)
+                        .description("bound on the held frames' data, MiB (oldest evicted)"),
+                )
+                .param(
+                    ParamSpec::new("frame_wait_ms", 200_i64)
+                        .range_i64(0, 5000)
+                        .description("how long a call waits for its frame's parts to arrive"),
+                )
                 .param(ParamSpec::new("surrounding_half_size", 10.0).range_f64(0.5, 100.0))
                 .param(ParamSpec::new("grid_offset_cells", 0.0).range_f64(0.0, 0.99))
                 .param(ParamSpec::new("max_locations", 50_i64).range_i64(1, 1000))
@@ -78,38 +153,38 @@ async fn main() -> anyhow::Result<()> {
         .map_err(anyhow::Error::msg)
         .context("bad tool parameters")?;
     let registry = Arc::new(ToolRegistry::new(params));
-    let ring: Ring = Arc::new(Mutex::new(FrameRing::new(
-        node.param::<i64>("ring_size")? as usize
-    )));
+    let shared = Shared {
+        ring: Arc::new(Mutex::new(FrameRing::new(
+            node.param::<i64>("ring_size")? as usize,
+            (node.param::<i64>("ring_max_mb")? as usize) << 20,
+        ))),
+        arrived: Arc::new(Notify::new()),
+    };
     let wait = Duration::from_millis(node.param::<i64>("frame_wait_ms")? as u64);
 
     spawn_sub::<WorldDetections>(
         &node,
         "/agent_driver/world/detections",
-        ring.clone(),
-        |p, m| p.detections = Some(m),
-        |m| m.header.stamp.clone(),
+        shared.clone(),
+        FrameRing::insert_detections,
     )?;
     spawn_sub::<WorldPredictions>(
         &node,
         "/agent_driver/world/predictions",
-        ring.clone(),
-        |p, m| p.predictions = Some(m),
-        |m| m.header.stamp.clone(),
+        shared.clone(),
+        FrameRing::insert_predictions,
     )?;
     spawn_sub::<WorldOccupancy>(
         &node,
         "/agent_driver/world/occupancy",
-        ring.clone(),
-        |p, m| p.occupancy = Some(m),
-        |m| m.header.stamp.clone(),
+        shared.clone(),
+        FrameRing::insert_occupancy,
     )?;
     spawn_sub::<WorldMap>(
         &node,
         "/agent_driver/world/map",
-        ring.clone(),
-        |p, m| p.map = Some(m),
-        |m| m.header.stamp.clone(),
+        shared.clone(),
+        FrameRing::insert_map,
     )?;
 
     let call_server = node.service_server::<CallTool>("/agent_driver/call_tool")?;
@@ -127,31 +202,13 @@ async fn main() -> anyhow::Result<()> {
         });
     }
     tracing::info!("tool_server ready");
+    // Printed for scripts and tests that wait for readiness.
+    println!("tool_server ready");
     call_server
         .serve(node.wait_for_shutdown(), |req| {
-            let ring = ring.clone();
+            let shared = shared.clone();
             let registry = registry.clone();
-            async move {
-                // bounded wait for a frame that has not arrived yet
-                let deadline = Instant::now() + wait;
-                loop {
-                    let frame = lock(&ring).frame(&req.frame_stamp);
-                    if let Some((f, problems)) = frame {
-                        for p in problems {
-                            tracing::warn!(
-                                "frame {}.{:09}: {p}",
-                                req.frame_stamp.sec,
-                                req.frame_stamp.nanosec
-                            );
-                        }
-                        return handle_call(&registry, Some(&f), &req);
-                    }
-                    if Instant::now() >= deadline {
-                        return handle_call(&registry, None, &req);
-                    }
-                    tokio::time::sleep(Duration::from_millis(5)).await;
-                }
-            }
+            async move { call(&registry, &shared, wait, &req).await }
         })
         .await;
     Ok(())
