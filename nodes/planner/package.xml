@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>agent_driver_planner</name>
+  <version>0.1.0</version>
+  <description>The agent_driver planner node: per keyframe, tool use, memory, reasoning, motion plan and self-reflection, published as a trajectory, a plan result and a reasoning trace.</description>
+  <maintainer email="maintainers@agent-driver.dev">agent_driver maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <depend>agent_driver_msgs</depend>
+  <depend>autoware_planning_msgs</depend>
+  <depend>nav_msgs</depend>
+  <depend>diagnostic_msgs</depend>
+
+  <export>
+    <build_type>ament_cargo</build_type>
+  </export>
+</package>

@@ -1,0 +1,1006 @@
+//! The per-frame chain (DESIGN section 7): ego prompt, tool use, memory, chain of
+//! thought, task plan, motion plan, self-reflection, and the fallback. Every stage has a
+//! deadline, records a trace step and its latency, and can be switched off; whatever
+//! fails, the chain returns six plausible waypoints and says why in `reason`.
+
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+use agent_driver_interfaces::agent_driver_msgs::srv::{QueryMemoryRequest, QueryMemoryResponse};
+use agent_driver_interfaces::builtin_interfaces::msg::Time;
+use agent_driver_memory::ExperienceKey;
+use agent_driver_tools::frame::Vec2;
+use agent_driver_tools::textframe::{num, TextFrame};
+use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
+use serde::{Deserialize, Serialize};
+
+use crate::access::{AccessError, LocalTools, MemoryAccess, ToolAccess, ToolReply};
+use crate::ego::EgoState;
+use crate::embedded::{
+    attach_predictions, blend, cot_text, detection_call, kinematic_plan, motion_plan,
+    notable_objects, objects_from_json, prediction_call, EmbeddedParams, NotableObject, SeenObject,
+};
+use crate::motion::{
+    check_plausible, comfortable_stop, waypoints_text, MotionLimits, Waypoints, WAYPOINTS,
+};
+use crate::plan::DrivingPlan;
+use crate::reflect::{reflect, ReflectionParams};
+
+/// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
+/// fallback always run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StageSwitches {
+    /// Tool use (the tool library).
+    pub tools: bool,
+    /// Commonsense memory.
+    pub commonsense: bool,
+    /// Experience memory.
+    pub experience: bool,
+    /// Chain of thought (notable objects and their effects). The embedded motion plan
+    /// reacts to objects only through it.
+    pub chain_of_thought: bool,
+    /// Task planning (the driving plan).
+    pub task_plan: bool,
+    /// Self-reflection (collision check and optimisation).
+    pub reflection: bool,
+}
+
+impl Default for StageSwitches {
+    fn default() -> Self {
+        StageSwitches {
+            tools: true,
+            commonsense: true,
+            experience: true,
+            chain_of_thought: true,
+            task_plan: true,
+            reflection: true,
+        }
+    }
+}
+
+/// Deadlines of the stages that wait on something.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageDeadlines {
+    /// All tool calls of a frame together.
+    pub tools: Duration,
+    /// The memory query.
+    pub memory: Duration,
+    /// Chain of thought and task plan (LLM calls).
+    pub reasoning: Duration,
+    /// The motion plan (LLM call).
+    pub motion: Duration,
+}
+
+impl Default for StageDeadlines {
+    fn default() -> Self {
+        StageDeadlines {
+            tools: Duration::from_millis(1500),
+            memory: Duration::from_millis(1000),
+            reasoning: Duration::from_secs(20),
+            motion: Duration::from_secs(20),
+        }
+    }
+}
+
+/// Everything the chain needs besides its inputs and services.
+#[derive(Clone, Debug, Default)]
+pub struct ChainConfig {
+    /// Stage switches.
+    pub switches: StageSwitches,
+    /// Stage deadlines.
+    pub deadlines: StageDeadlines,
+    /// The text layer's convention (must match the tool server's).
+    pub text_frame: TextFrame,
+    /// Plausibility limits of a motion plan.
+    pub limits: MotionLimits,
+    /// The embedded reasoner.
+    pub embedded: EmbeddedParams,
+    /// Self-reflection.
+    pub reflection: ReflectionParams,
+    /// Experiences asked for (0 = the memory's default).
+    pub top_k: u32,
+    /// Ask the memory to re-rank with its LLM.
+    pub rerank: bool,
+    /// Deceleration of the last-resort stop, m/s^2 (0 = 2.0).
+    pub stop_decel: f64,
+}
+
+/// Which reasoner answers the reasoning stages.
+#[derive(Clone, Debug, Default)]
+pub enum Reasoner {
+    /// Rules, offline, deterministic.
+    #[default]
+    Embedded,
+}
+
+impl Reasoner {
+    /// Name for the trace.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Reasoner::Embedded => "embedded",
+        }
+    }
+}
+
+/// The services a chain uses, each with an optional in-process fallback.
+#[derive(Clone, Copy)]
+pub struct Services<'a> {
+    /// Tool calls.
+    pub tools: &'a dyn ToolAccess,
+    /// Used when `tools` fails (the planner's own frame).
+    pub tools_fallback: Option<&'a dyn ToolAccess>,
+    /// Memory queries.
+    pub memory: &'a dyn MemoryAccess,
+    /// Used when `memory` fails.
+    pub memory_fallback: Option<&'a dyn MemoryAccess>,
+}
+
+/// One keyframe's inputs.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameInputs<'a> {
+    /// The keyframe stamp (tool calls name it).
+    pub stamp: &'a Time,
+    /// Ego state.
+    pub ego: &'a EgoState,
+    /// The perception frame (for self-reflection and the in-process tools).
+    pub frame: &'a Frame,
+    /// Parts of the keyframe that did not arrive.
+    pub missing: &'a [&'static str],
+}
+
+/// Where the published waypoints came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Source {
+    /// The LLM's motion plan.
+    Llm,
+    /// The embedded reasoner's motion plan.
+    Embedded,
+    /// The fallback (the embedded plan after an LLM failure, or the comfortable stop).
+    Fallback,
+    /// Self-reflection changed the plan.
+    Reflected,
+}
+
+impl Source {
+    /// As `PlanResult.source`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Source::Llm => "llm",
+            Source::Embedded => "embedded",
+            Source::Fallback => "fallback",
+            Source::Reflected => "reflected",
+        }
+    }
+}
+
+/// One step of the reasoning trace (as `agent_driver_msgs/ReasoningStep`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TraceStep {
+    /// ego | tools | memory | chain_of_thought | task_plan | motion_plan | reflection | fallback
+    pub stage: String,
+    /// system | user | assistant | tool | note
+    pub role: String,
+    /// The text.
+    pub text: String,
+    /// Tool or service name, when a call.
+    pub tool_name: String,
+    /// Its arguments (JSON).
+    pub arguments: String,
+    /// Whether it worked.
+    pub ok: bool,
+    /// Seconds it took.
+    pub duration: f64,
+    /// LLM prompt tokens.
+    pub prompt_tokens: u32,
+    /// LLM completion tokens.
+    pub completion_tokens: u32,
+}
+
+impl TraceStep {
+    fn note(stage: &str, text: impl Into<String>) -> TraceStep {
+        TraceStep {
+            stage: stage.into(),
+            role: "note".into(),
+            text: text.into(),
+            ok: true,
+            ..TraceStep::default()
+        }
+    }
+}
+
+/// The chain's answer for one frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameOutcome {
+    /// The waypoints to publish (base_link).
+    pub waypoints: Waypoints,
+    /// The motion plan before self-reflection.
+    pub before_reflection: Waypoints,
+    /// The driving plan, when task planning ran.
+    pub plan: Option<DrivingPlan>,
+    /// Where the waypoints came from.
+    pub source: Source,
+    /// Why (empty for a normal plan; otherwise every fallback taken, `; `-separated).
+    pub reason: String,
+    /// Self-reflection flagged the plan.
+    pub collided_before: bool,
+    /// The published plan still collides (as far as the check knows).
+    pub collided_after: bool,
+    /// Wall time per stage, seconds.
+    pub latencies: Vec<(String, f64)>,
+    /// The trace.
+    pub steps: Vec<TraceStep>,
+    /// Notable objects of the chain of thought.
+    pub notable: Vec<NotableObject>,
+    /// LLM calls made.
+    pub llm_calls: u32,
+    /// LLM prompt tokens.
+    pub prompt_tokens: u32,
+    /// LLM completion tokens.
+    pub completion_tokens: u32,
+    /// LLM replies that failed validation.
+    pub invalid_outputs: u32,
+    /// Tool calls made (answered by either the service or the fallback).
+    pub tool_calls: u32,
+    /// Reasoner name.
+    pub reasoner: &'static str,
+}
+
+/// What the tool stage gathered.
+#[derive(Clone, Debug, Default)]
+struct Perception {
+    text: String,
+    objects: Vec<SeenObject>,
+}
+
+/// What the memory stage gathered.
+#[derive(Clone, Debug, Default)]
+struct Recall {
+    commonsense: String,
+    experience: Option<(Waypoints, f64, String)>,
+}
+
+/// Calls with a fallback: once the primary fails, the rest of the frame uses the fallback.
+struct ToolCaller<'a> {
+    primary: &'a dyn ToolAccess,
+    fallback: Option<&'a dyn ToolAccess>,
+    failed: Option<String>,
+    deadline: Instant,
+}
+
+impl ToolCaller<'_> {
+    async fn call(
+        &mut self,
+        stamp: &Time,
+        name: &str,
+        args: &str,
+        steps: &mut Vec<TraceStep>,
+    ) -> Option<ToolReply> {
+        let t0 = Instant::now();
+        let mut reply = None;
+        let mut via = self.primary.name().to_string();
+        if self.failed.is_none() {
+            let left = self.deadline.saturating_duration_since(t0);
+            match with_deadline(left, self.primary.call_tool(stamp, name, args)).await {
+                Ok(r) => reply = Some(r),
+                Err(e) => self.failed = Some(format!("{}: {e}", self.primary.name())),
+            }
+        }
+        if reply.is_none() {
+            if let Some(fb) = self.fallback {
+                via = fb.name().to_string();
+                // the fallback is in-process: no deadline of its own
+                reply = fb.call_tool(stamp, name, args).await.ok();
+            }
+        }
+        let duration = t0.elapsed().as_secs_f64();
+        let step = match &reply {
+            Some(r) => TraceStep {
+                stage: "tools".into(),
+                role: "tool".into(),
+                text: if r.ok {
+                    r.text.clone()
+                } else {
+                    format!("error: {}", r.error)
+                },
+                tool_name: name.into(),
+                arguments: args.into(),
+                ok: r.ok,
+                duration,
+                ..TraceStep::default()
+            },
+            None => TraceStep {
+                stage: "tools".into(),
+                role: "tool".into(),
+                text: format!(
+                    "not called: {}",
+                    self.failed.as_deref().unwrap_or("no tool access")
+                ),
+                tool_name: name.into(),
+                arguments: args.into(),
+                ok: false,
+                duration,
+                ..TraceStep::default()
+            },
+        };
+        let _ = via;
+        steps.push(step);
+        reply.filter(|r| r.ok)
+    }
+}
+
+async fn with_deadline<T>(
+    left: Duration,
+    f: impl Future<Output = Result<T, AccessError>>,
+) -> Result<T, AccessError> {
+    if left.is_zero() {
+        return Err(AccessError("stage deadline passed".into()));
+    }
+    // outside a runtime (the memory builder's in-process tools) nothing can wait
+    if tokio::runtime::Handle::try_current().is_err() {
+        return f.await;
+    }
+    match tokio::time::timeout(left, f).await {
+        Ok(r) => r,
+        Err(_) => Err(AccessError(format!("no answer within {left:?}"))),
+    }
+}
+
+/// The embedded tool stage: the rule-chosen calls and what they returned.
+async fn embedded_tools(
+    stamp: &Time,
+    ego: &EgoState,
+    tf: TextFrame,
+    p: &EmbeddedParams,
+    caller: &mut ToolCaller<'_>,
+    steps: &mut Vec<TraceStep>,
+) -> Perception {
+    let mut out = Perception::default();
+    let mut texts = Vec::new();
+    let (name, args) = detection_call(ego, tf, p);
+    if let Some(r) = caller.call(stamp, &name, &args, steps).await {
+        out.objects = objects_from_json(&r.json, tf);
+        texts.push(r.text);
+    }
+    if let Some((name, args)) = prediction_call(&out.objects, p) {
+        if let Some(r) = caller.call(stamp, &name, &args, steps).await {
+            attach_predictions(&mut out.objects, &r.json, tf);
+            texts.push(r.text);
+        }
+    }
+    if p.ask_map {
+        if let Some(r) = caller
+            .call(stamp, "get_current_shoulder", "{}", steps)
+            .await
+        {
+            texts.push(r.text);
+        }
+    }
+    out.text = if texts.is_empty() {
+        String::new()
+    } else {
+        format!("*****Perception Results:*****\n{}\n", texts.join("\n"))
+    };
+    out
+}
+
+/// The experience-memory key of a keyframe as the planner queries it.
+pub fn experience_key(ego: &EgoState, tf: TextFrame) -> ExperienceKey {
+    ExperienceKey {
+        ego: ego.vector(tf).to_vec(),
+        goal: ego.goal.one_hot().to_vec(),
+        history: ego.history_vector(tf).to_vec(),
+    }
+}
+
+/// The scenario text the planner sends as memory context: ego prompt, then perception.
+pub fn scenario_text(ego_prompt: &str, perception: &str) -> String {
+    if perception.is_empty() {
+        ego_prompt.to_string()
+    } else {
+        format!("{ego_prompt}{perception}")
+    }
+}
+
+/// For the memory builder: a keyframe's experience key and its scenario description
+/// exactly as the planner would see them with the embedded tool stage on `frame`.
+pub fn describe_keyframe(
+    ego: &EgoState,
+    frame: &Frame,
+    tools: &ToolParams,
+    p: &EmbeddedParams,
+) -> (ExperienceKey, String) {
+    let tf = tools.text_frame;
+    let registry = ToolRegistry::new(tools.clone());
+    let local = LocalTools {
+        registry: &registry,
+        frame,
+    };
+    let mut caller = ToolCaller {
+        primary: &local,
+        fallback: None,
+        failed: None,
+        deadline: Instant::now() + Duration::from_secs(3600),
+    };
+    let mut steps = Vec::new();
+    let stamp = Time::default();
+    let perception = poll_ready(embedded_tools(&stamp, ego, tf, p, &mut caller, &mut steps));
+    (
+        experience_key(ego, tf),
+        scenario_text(&ego.prompt(tf), &perception.text),
+    )
+}
+
+/// Runs a future that never waits (in-process tools) to completion.
+fn poll_ready<F: Future>(f: F) -> F::Output {
+    let mut f = std::pin::pin!(f);
+    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
+    loop {
+        if let std::task::Poll::Ready(v) = f.as_mut().poll(&mut cx) {
+            return v;
+        }
+        std::thread::yield_now();
+    }
+}
+
+fn experience_text(traj: &Waypoints, score: f64, tf: TextFrame) -> String {
+    format!(
+        "*****Past Driving Experience for Reference:*****\nMost similar driving experience from memory with confidence score: {}:\nThe planned trajectory in this experience for your reference:\n{}\n",
+        num(score),
+        waypoints_text(traj, tf)
+    )
+}
+
+async fn memory_stage(
+    inputs: &FrameInputs<'_>,
+    services: &Services<'_>,
+    cfg: &ChainConfig,
+    context: String,
+    steps: &mut Vec<TraceStep>,
+    reasons: &mut Vec<String>,
+) -> Recall {
+    let tf = cfg.text_frame;
+    let key = experience_key(inputs.ego, tf);
+    let req = QueryMemoryRequest {
+        stamp: inputs.stamp.clone(),
+        context,
+        ego_state: key.ego.clone(),
+        mission_goal: key.goal.clone(),
+        history: key.history.clone(),
+        top_k: cfg.top_k,
+        rerank: cfg.rerank,
+        commonsense_sets: Vec::new(),
+    };
+    let args = serde_json::json!({"ego_state": key.ego, "mission_goal": key.goal,
+        "history": key.history, "top_k": cfg.top_k, "rerank": cfg.rerank})
+    .to_string();
+    let t0 = Instant::now();
+    let mut resp: Option<QueryMemoryResponse> = None;
+    let mut via = services.memory.name().to_string();
+    match with_deadline(cfg.deadlines.memory, services.memory.query(req.clone())).await {
+        Ok(r) if r.ok => resp = Some(r),
+        Ok(r) => reasons.push(format!(
+            "memory: {} refused: {}",
+            services.memory.name(),
+            r.error
+        )),
+        Err(e) => reasons.push(format!("memory: {}: {e}", services.memory.name())),
+    }
+    if resp.is_none() {
+        if let Some(fb) = services.memory_fallback {
+            via = fb.name().to_string();
+            if let Ok(r) = fb.query(req).await {
+                if r.ok {
+                    if let Some(last) = reasons.last_mut() {
+                        last.push_str(&format!("; used {}", fb.name()));
+                    }
+                    resp = Some(r);
+                }
+            }
+        }
+    }
+    let mut recall = Recall::default();
+    let mut text = String::new();
+    if let Some(r) = &resp {
+        if cfg.switches.commonsense {
+            recall.commonsense = r.commonsense.clone();
+            text.push_str(&r.commonsense);
+        }
+        if cfg.switches.experience && r.has_experience && r.chosen.trajectory.len() == WAYPOINTS {
+            let w: Waypoints = std::array::from_fn(|i| {
+                Vec2::new(r.chosen.trajectory[i].x, r.chosen.trajectory[i].y)
+            });
+            if w.iter().all(|p| p.is_finite()) {
+                text.push_str(&experience_text(&w, r.chosen.score, tf));
+                recall.experience = Some((w, r.chosen.score, r.chosen.driving_plan.clone()));
+            }
+        }
+        if !r.error.is_empty() {
+            text.push_str(&format!("(memory note: {} via {})\n", r.error, r.path));
+        }
+    }
+    steps.push(TraceStep {
+        stage: "memory".into(),
+        role: "tool".into(),
+        text: if resp.is_some() {
+            text
+        } else {
+            "no memory: the query failed and no fallback answered".into()
+        },
+        tool_name: format!("query_memory via {via}"),
+        arguments: args,
+        ok: resp.is_some(),
+        duration: t0.elapsed().as_secs_f64(),
+        ..TraceStep::default()
+    });
+    recall
+}
+
+/// Plans one frame.
+///
+/// ```
+/// # #[tokio::main(flavor = "current_thread")] async fn main() {
+/// use agent_driver_planner::{chain::*, access::*, ego::*};
+/// use agent_driver_tools::{Frame, ToolParams, ToolRegistry, frame::Vec2};
+/// let frame = Frame::default();
+/// let registry = ToolRegistry::new(ToolParams::default());
+/// let tools = LocalTools { registry: &registry, frame: &frame };
+/// let ego = EgoState::from_sample(&OdomSample { stamp_ns: 0, position: Vec2::default(), yaw: 0.0,
+///     velocity: Vec2::new(5.0, 0.0), yaw_rate: 0.0 }, Goal::Forward);
+/// let stamp = Default::default();
+/// let inputs = FrameInputs { stamp: &stamp, ego: &ego, frame: &frame, missing: &[] };
+/// let services = Services { tools: &tools, tools_fallback: None, memory: &BuiltinRules, memory_fallback: None };
+/// let out = plan_frame(&inputs, &services, &Reasoner::Embedded, &ChainConfig::default()).await;
+/// assert_eq!(out.source, Source::Embedded);
+/// assert!((out.waypoints[5].x - 15.0).abs() < 1e-6);
+/// # }
+/// ```
+pub async fn plan_frame(
+    inputs: &FrameInputs<'_>,
+    services: &Services<'_>,
+    reasoner: &Reasoner,
+    cfg: &ChainConfig,
+) -> FrameOutcome {
+    let tf = cfg.text_frame;
+    let sw = &cfg.switches;
+    let ego = inputs.ego;
+    let mut steps = Vec::new();
+    let mut latencies = Vec::new();
+    let mut reasons: Vec<String> = Vec::new();
+    if !inputs.missing.is_empty() {
+        steps.push(TraceStep::note(
+            "ego",
+            format!(
+                "keyframe incomplete, missing: {}",
+                inputs.missing.join(", ")
+            ),
+        ));
+    }
+
+    // 1. ego prompt
+    let t = Instant::now();
+    let ego_prompt = ego.prompt(tf);
+    steps.push(TraceStep {
+        stage: "ego".into(),
+        role: "user".into(),
+        text: ego_prompt.clone(),
+        ok: true,
+        ..TraceStep::default()
+    });
+    latencies.push(("ego".to_string(), t.elapsed().as_secs_f64()));
+
+    // 2. tools
+    let t = Instant::now();
+    let mut tool_calls = 0;
+    let perception = if sw.tools {
+        let mut caller = ToolCaller {
+            primary: services.tools,
+            fallback: services.tools_fallback,
+            failed: None,
+            deadline: t + cfg.deadlines.tools,
+        };
+        let before = steps.len();
+        let p = match reasoner {
+            Reasoner::Embedded => {
+                embedded_tools(
+                    inputs.stamp,
+                    ego,
+                    tf,
+                    &cfg.embedded,
+                    &mut caller,
+                    &mut steps,
+                )
+                .await
+            }
+        };
+        tool_calls = (steps.len() - before) as u32;
+        if let Some(why) = caller.failed {
+            reasons.push(match services.tools_fallback {
+                Some(fb) => format!("tools: {why}; used {}", fb.name()),
+                None => format!("tools: {why}; no fallback, perception incomplete"),
+            });
+        }
+        p
+    } else {
+        steps.push(TraceStep::note("tools", "tool use switched off"));
+        Perception::default()
+    };
+    latencies.push(("tools".to_string(), t.elapsed().as_secs_f64()));
+
+    // 3. memory
+    let t = Instant::now();
+    let recall = if sw.commonsense || sw.experience {
+        memory_stage(
+            inputs,
+            services,
+            cfg,
+            scenario_text(&ego_prompt, &perception.text),
+            &mut steps,
+            &mut reasons,
+        )
+        .await
+    } else {
+        steps.push(TraceStep::note("memory", "memory switched off"));
+        Recall::default()
+    };
+    latencies.push(("memory".to_string(), t.elapsed().as_secs_f64()));
+
+    // 4. chain of thought
+    let t = Instant::now();
+    let notable = if sw.chain_of_thought {
+        let n = notable_objects(ego, &perception.objects, &cfg.embedded);
+        steps.push(TraceStep {
+            stage: "chain_of_thought".into(),
+            role: "assistant".into(),
+            text: cot_text(&n, tf),
+            ok: true,
+            ..TraceStep::default()
+        });
+        n
+    } else {
+        steps.push(TraceStep::note(
+            "chain_of_thought",
+            "chain of thought switched off",
+        ));
+        Vec::new()
+    };
+    latencies.push(("chain_of_thought".to_string(), t.elapsed().as_secs_f64()));
+
+    // 5. + 6. task plan and motion plan (the embedded plan labels its own motion)
+    let t = Instant::now();
+    let kin = kinematic_plan(ego, &cfg.embedded);
+    let base = match &recall.experience {
+        Some((w, score, _)) => blend(&kin, Some(w), cfg.embedded.experience_weight * score),
+        None => kin,
+    };
+    let reacting_to: &[SeenObject] = if sw.chain_of_thought {
+        &perception.objects
+    } else {
+        &[]
+    };
+    let (planned, leader) = motion_plan(ego, &base, reacting_to, &cfg.embedded);
+    let t_motion = t.elapsed().as_secs_f64();
+    let plan = if sw.task_plan {
+        let p = DrivingPlan::label_future(ego.last_step(), &planned);
+        let mut text = format!("Driving Plan: {}", p.reference_label());
+        if let Some(id) = leader.object {
+            text.push_str(&format!(
+                "\n(slowing for {} (id {id}): {} m shorter over 3 s)",
+                leader.category,
+                num(leader.shortened_by)
+            ));
+        }
+        steps.push(TraceStep {
+            stage: "task_plan".into(),
+            role: "assistant".into(),
+            text,
+            ok: true,
+            ..TraceStep::default()
+        });
+        Some(p)
+    } else {
+        steps.push(TraceStep::note("task_plan", "task planning switched off"));
+        None
+    };
+    latencies.push(("task_plan".to_string(), 0.0));
+    let t = Instant::now();
+    let speed = ego.speed();
+    let stop = || comfortable_stop(speed, cfg.stop_decel);
+    let (mut waypoints, mut source, mut plan) = (planned, Source::Embedded, plan);
+    let motion_ok = match check_plausible(&planned, speed, &cfg.limits) {
+        Ok(()) => true,
+        Err(e) => {
+            reasons.push(format!(
+                "motion plan rejected ({e}); fallback: comfortable stop"
+            ));
+            false
+        }
+    };
+    steps.push(TraceStep {
+        stage: "motion_plan".into(),
+        role: "assistant".into(),
+        text: format!("Planned Trajectory:\n{}", waypoints_text(&planned, tf)),
+        ok: motion_ok,
+        ..TraceStep::default()
+    });
+    if !motion_ok {
+        waypoints = stop();
+        source = Source::Fallback;
+        plan = sw
+            .task_plan
+            .then(|| DrivingPlan::label_future(ego.last_step(), &waypoints));
+        steps.push(TraceStep::note(
+            "fallback",
+            format!("comfortable stop: {}", waypoints_text(&waypoints, tf)),
+        ));
+    }
+    latencies.push((
+        "motion_plan".to_string(),
+        t_motion + t.elapsed().as_secs_f64(),
+    ));
+
+    // 7. self-reflection
+    let t = Instant::now();
+    let before_reflection = waypoints;
+    let (mut collided_before, mut collided_after) = (false, false);
+    if sw.reflection {
+        let r = reflect(inputs.frame, &waypoints, &cfg.reflection);
+        collided_before = r.collided_before;
+        collided_after = r.collided_after;
+        let mut detail = r.detail.clone();
+        if r.optimised && r.waypoints != waypoints {
+            match check_plausible(&r.waypoints, speed, &cfg.limits) {
+                Ok(()) => {
+                    waypoints = r.waypoints;
+                    if source != Source::Fallback {
+                        source = Source::Reflected;
+                    }
+                    detail.push_str(&format!(
+                        "\nReflected Trajectory:\n{}",
+                        waypoints_text(&waypoints, tf)
+                    ));
+                }
+                Err(e) => {
+                    collided_after = collided_before;
+                    reasons.push(format!("reflection result rejected ({e}); kept the plan"));
+                }
+            }
+        }
+        steps.push(TraceStep {
+            stage: "reflection".into(),
+            role: "note".into(),
+            text: detail,
+            ok: !collided_after,
+            ..TraceStep::default()
+        });
+    } else {
+        steps.push(TraceStep::note(
+            "reflection",
+            "self-reflection switched off",
+        ));
+    }
+    latencies.push(("reflection".to_string(), t.elapsed().as_secs_f64()));
+
+    FrameOutcome {
+        waypoints,
+        before_reflection,
+        plan,
+        source,
+        reason: reasons.join("; "),
+        collided_before,
+        collided_after,
+        latencies,
+        steps,
+        notable,
+        llm_calls: 0,
+        prompt_tokens: 0,
+        completion_tokens: 0,
+        invalid_outputs: 0,
+        tool_calls,
+        reasoner: reasoner.name(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::access::{BoxFuture, BuiltinRules};
+    use crate::ego::{Goal, OdomSample};
+    use agent_driver_tools::frame::Object;
+    use agent_driver_tools::Module;
+    use serde_json::Value;
+
+    fn ego(v: f64) -> EgoState {
+        EgoState::from_sample(
+            &OdomSample {
+                stamp_ns: 0,
+                position: Vec2::default(),
+                yaw: 0.0,
+                velocity: Vec2::new(v, 0.0),
+                yaw_rate: 0.0,
+            },
+            Goal::Forward,
+        )
+    }
+
+    fn frame_with_stopped_car(x: f64) -> Frame {
+        Frame {
+            objects: Some(vec![Object {
+                id: 7,
+                category: "car".into(),
+                position: Vec2::new(x, 0.2),
+                yaw: 0.0,
+                length: 4.5,
+                width: 1.9,
+                velocity: Vec2::default(),
+            }]),
+            predictions: Some(Vec::new()),
+            ..Frame::default()
+        }
+    }
+
+    /// A tool service that is down.
+    struct Dead;
+    impl ToolAccess for Dead {
+        fn name(&self) -> &str {
+            "/agent_driver/call_tool"
+        }
+        fn list_tools(&self, _m: Option<Module>) -> BoxFuture<'_, Result<Vec<Value>, AccessError>> {
+            Box::pin(async { Err(AccessError("no server".into())) })
+        }
+        fn call_tool<'a>(
+            &'a self,
+            _s: &'a Time,
+            _f: &'a str,
+            _a: &'a str,
+        ) -> BoxFuture<'a, Result<ToolReply, AccessError>> {
+            Box::pin(async { Err(AccessError("no server available".into())) })
+        }
+    }
+
+    async fn run(
+        frame: &Frame,
+        tools: &dyn ToolAccess,
+        fb: Option<&dyn ToolAccess>,
+        cfg: &ChainConfig,
+        v: f64,
+    ) -> FrameOutcome {
+        let e = ego(v);
+        let stamp = Time::default();
+        let inputs = FrameInputs {
+            stamp: &stamp,
+            ego: &e,
+            frame,
+            missing: &[],
+        };
+        let services = Services {
+            tools,
+            tools_fallback: fb,
+            memory: &BuiltinRules,
+            memory_fallback: None,
+        };
+        plan_frame(&inputs, &services, &Reasoner::Embedded, cfg).await
+    }
+
+    #[tokio::test]
+    async fn the_chain_slows_for_a_stopped_car_and_records_every_stage() {
+        let frame = frame_with_stopped_car(22.0);
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let out = run(&frame, &tools, None, &ChainConfig::default(), 10.0).await;
+        assert!(out.reason.is_empty(), "{}", out.reason);
+        assert!(
+            out.waypoints[5].x < 22.0 - 2.25 - 2.04,
+            "{:?}",
+            out.waypoints
+        );
+        let plan = out.plan.unwrap();
+        assert!(plan.reference_label().contains("DECELERATION"), "{plan}");
+        let stages: Vec<&str> = out.steps.iter().map(|s| s.stage.as_str()).collect();
+        for s in [
+            "ego",
+            "tools",
+            "memory",
+            "chain_of_thought",
+            "task_plan",
+            "motion_plan",
+            "reflection",
+        ] {
+            assert!(stages.contains(&s), "{s} missing in {stages:?}");
+        }
+        assert_eq!(out.tool_calls, 3);
+        assert_eq!(out.notable.len(), 1);
+        assert_eq!(out.notable[0].id, 7);
+        assert!(out
+            .steps
+            .iter()
+            .any(|s| s.tool_name == "get_object_detections_in_range"
+                && s.text.contains("car (id 7)")));
+    }
+
+    #[tokio::test]
+    async fn a_dead_tool_service_falls_back_in_process_and_says_so() {
+        let frame = frame_with_stopped_car(22.0);
+        let registry = ToolRegistry::new(ToolParams::default());
+        let local = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let out = run(&frame, &Dead, Some(&local), &ChainConfig::default(), 10.0).await;
+        assert!(
+            out.reason.contains(
+                "tools: /agent_driver/call_tool: no server available; used in-process tool library"
+            ),
+            "{}",
+            out.reason
+        );
+        assert_eq!(out.notable.len(), 1);
+        // without a fallback the perception is empty and the plan runs on
+        let out = run(&frame, &Dead, None, &ChainConfig::default(), 10.0).await;
+        assert!(out.reason.contains("no fallback"), "{}", out.reason);
+        assert!(out.notable.is_empty());
+    }
+
+    #[tokio::test]
+    async fn switching_stages_off_is_recorded_and_changes_the_plan() {
+        let frame = frame_with_stopped_car(22.0);
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let cfg = ChainConfig {
+            switches: StageSwitches {
+                tools: false,
+                commonsense: false,
+                experience: false,
+                chain_of_thought: false,
+                task_plan: false,
+                reflection: true,
+            },
+            ..ChainConfig::default()
+        };
+        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        assert_eq!(out.tool_calls, 0);
+        assert!(out.plan.is_none());
+        // constant velocity into the car: reflection flags it
+        assert!((out.waypoints[5].x - 30.0).abs() < 1e-6);
+        assert!(out.collided_before);
+        assert!(out.steps.iter().any(|s| s.text == "tool use switched off"));
+    }
+
+    #[tokio::test]
+    async fn an_implausible_plan_becomes_a_comfortable_stop() {
+        let frame = Frame::default();
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let mut cfg = ChainConfig::default();
+        cfg.limits.max_speed = 5.0; // the ego's 10 m/s is now implausible
+        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        assert_eq!(out.source, Source::Fallback);
+        assert!(out.reason.contains("comfortable stop"), "{}", out.reason);
+        assert!(out.waypoints[5].x < 30.0 && out.waypoints[0].x > 0.0);
+    }
+
+    #[test]
+    fn describe_keyframe_gives_the_key_and_the_scenario_text() {
+        let frame = frame_with_stopped_car(15.0);
+        let (key, text) = describe_keyframe(
+            &ego(4.0),
+            &frame,
+            &ToolParams::default(),
+            &EmbeddedParams::default(),
+        );
+        assert_eq!(key.ego.len(), 9);
+        assert_eq!(key.goal, vec![0.0, 0.0, 1.0]);
+        assert_eq!(key.history.len(), 10);
+        assert!(text.starts_with("*****Ego States:*****"));
+        assert!(text.contains("car (id 7)"), "{text}");
+    }
+}

@@ -1,0 +1,739 @@
+//! The embedded reasoner: answers every stage deterministically, offline, from the tool
+//! results and the memory, and is the fallback of the LLM reasoner.
+//!
+//! - tool use by rules: detections in a corridor ahead, the predictions of those
+//!   objects, the shoulder distances;
+//! - notable objects by the reference's rule (facts 5.2): an object is notable at the
+//!   first time its track comes within the ego's widened box ahead;
+//! - motion plan: the path of the retrieved experience blended with the ego's kinematics
+//!   (constant turn rate and speed), timed by an intelligent-driver-model rollout behind
+//!   whatever is (or will shortly be) in that path: a slower leader, a stopped car, a
+//!   pedestrian crossing;
+//! - task plan: the reference's label of that motion (so plan and motion agree).
+
+use agent_driver_tools::frame::Vec2;
+use agent_driver_tools::textframe::{num, TextFrame};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::ego::EgoState;
+use crate::motion::{Waypoints, DT, WAYPOINTS};
+
+/// Tunables of the embedded reasoner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EmbeddedParams {
+    /// Detection query: half width of the corridor, metres.
+    pub corridor_half_width: f64,
+    /// Detection query: this far behind the ego, metres.
+    pub look_behind: f64,
+    /// Detection query: at least this far ahead, metres ...
+    pub look_ahead_min: f64,
+    /// ... or speed times this many seconds plus `look_ahead_min`, whichever is more.
+    pub look_ahead_time: f64,
+    /// Predictions are asked for at most this many objects (nearest first).
+    pub max_prediction_ids: usize,
+    /// Also ask the map for the shoulder distances.
+    pub ask_map: bool,
+    /// Weight of the experience's path at score 1 (it scales with the score).
+    pub experience_weight: f64,
+    /// Fraction of the measured acceleration carried into the kinematic forecast.
+    pub accel_gain: f64,
+    /// Ego length, metres (reference 4.084).
+    pub ego_length: f64,
+    /// Ego width, metres (reference 1.85).
+    pub ego_width: f64,
+    /// An object is in the path when its box is this close sideways to the ego's, metres.
+    pub path_margin: f64,
+    /// Objects that enter the path within this many seconds are treated as standing
+    /// where they enter (crossing pedestrians, cut-ins).
+    pub anticipation: f64,
+    /// IDM: largest acceleration, m/s^2.
+    pub idm_accel: f64,
+    /// IDM: comfortable deceleration, m/s^2.
+    pub idm_decel: f64,
+    /// IDM: hardest deceleration, m/s^2.
+    pub idm_max_decel: f64,
+    /// IDM: time headway, s.
+    pub idm_headway: f64,
+    /// IDM: standstill gap, metres.
+    pub idm_min_gap: f64,
+}
+
+impl Default for EmbeddedParams {
+    fn default() -> Self {
+        EmbeddedParams {
+            corridor_half_width: 8.0,
+            look_behind: 8.0,
+            look_ahead_min: 25.0,
+            look_ahead_time: 3.0,
+            max_prediction_ids: 10,
+            ask_map: true,
+            experience_weight: 0.5,
+            accel_gain: 0.0,
+            ego_length: 4.084,
+            ego_width: 1.85,
+            path_margin: 0.4,
+            anticipation: 1.0,
+            idm_accel: 1.5,
+            idm_decel: 2.0,
+            idm_max_decel: 8.0,
+            idm_headway: 1.2,
+            idm_min_gap: 2.0,
+        }
+    }
+}
+
+/// An object as the tools reported it, back in base_link.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SeenObject {
+    /// Id.
+    pub id: u32,
+    /// Class.
+    pub category: String,
+    /// Centre now.
+    pub position: Vec2,
+    /// Length along its heading.
+    pub length: f64,
+    /// Width across it.
+    pub width: f64,
+    /// Heading.
+    pub yaw: f64,
+    /// Velocity, m/s.
+    pub velocity: Vec2,
+    /// Predicted centres at 0.5, 1.0, ... s (empty without a prediction).
+    pub future: Vec<Vec2>,
+}
+
+impl SeenObject {
+    /// Centre at `t` seconds: the prediction interpolated (continued at its last
+    /// velocity past its end), or the detection's velocity when there is none.
+    pub fn at(&self, t: f64) -> Vec2 {
+        if self.future.is_empty() {
+            return Vec2::new(
+                self.position.x + self.velocity.x * t,
+                self.position.y + self.velocity.y * t,
+            );
+        }
+        let f = t / DT; // 1.0 = future[0]
+        let pt = |i: isize| -> Vec2 {
+            if i <= 0 {
+                self.position
+            } else {
+                self.future[(i as usize - 1).min(self.future.len() - 1)]
+            }
+        };
+        let n = self.future.len() as f64;
+        if f >= n {
+            // continue the last segment
+            let a = pt(self.future.len() as isize - 1);
+            let b = pt(self.future.len() as isize);
+            let k = f - n;
+            return Vec2::new(b.x + (b.x - a.x) * k, b.y + (b.y - a.y) * k);
+        }
+        let i = f.floor() as isize;
+        let w = f - i as f64;
+        let (a, b) = (pt(i), pt(i + 1));
+        Vec2::new(a.x + (b.x - a.x) * w, a.y + (b.y - a.y) * w)
+    }
+
+    fn is_pedestrian(&self) -> bool {
+        self.category.contains("pedestrian")
+    }
+}
+
+fn pair(v: &Value) -> Option<[f64; 2]> {
+    let a = v.as_array()?;
+    if a.len() != 2 {
+        return None;
+    }
+    Some([a[0].as_f64()?, a[1].as_f64()?])
+}
+
+/// Objects from a detection tool's JSON (`{"objects": [...]}`, text frame).
+pub fn objects_from_json(v: &Value, tf: TextFrame) -> Vec<SeenObject> {
+    let Some(list) = v.get("objects").and_then(Value::as_array) else {
+        return Vec::new();
+    };
+    list.iter()
+        .filter_map(|o| {
+            let pos = tf.from_text(pair(o.get("position")?)?);
+            let size = pair(o.get("size")?)?;
+            let (length, width) = match tf {
+                TextFrame::Paper => (size[1], size[0]),
+                TextFrame::Rep103 => (size[0], size[1]),
+            };
+            let vel = o
+                .get("velocity")
+                .and_then(pair)
+                .map_or(Vec2::default(), |t| tf.from_text(t));
+            let yaw = o
+                .get("yaw")
+                .and_then(Value::as_f64)
+                .map_or(0.0, |y| tf.yaw_from_text(y));
+            Some(SeenObject {
+                id: u32::try_from(o.get("id")?.as_u64()?).ok()?,
+                category: o.get("category")?.as_str()?.to_string(),
+                position: pos,
+                length,
+                width,
+                yaw,
+                velocity: vel,
+                future: Vec::new(),
+            })
+        })
+        .filter(|o| o.position.is_finite() && o.length.is_finite() && o.width.is_finite())
+        .collect()
+}
+
+/// Attaches the futures of a prediction tool's JSON to `objects` by id.
+pub fn attach_predictions(objects: &mut [SeenObject], v: &Value, tf: TextFrame) {
+    let Some(list) = v.get("objects").and_then(Value::as_array) else {
+        return;
+    };
+    for p in list {
+        let Some(id) = p.get("id").and_then(Value::as_u64) else {
+            continue;
+        };
+        let Some(o) = objects.iter_mut().find(|o| u64::from(o.id) == id) else {
+            continue;
+        };
+        let dt = p.get("dt").and_then(Value::as_f64).unwrap_or(DT);
+        if (dt - DT).abs() > 1e-6 {
+            continue; // only 0.5 s steps are understood here
+        }
+        o.future = p
+            .get("waypoints")
+            .and_then(Value::as_array)
+            .map(|w| {
+                w.iter()
+                    .filter_map(pair)
+                    .map(|t| tf.from_text(t))
+                    .filter(|p| p.is_finite())
+                    .collect()
+            })
+            .unwrap_or_default();
+    }
+}
+
+/// The tool calls the rules choose: (function, JSON arguments).
+pub fn detection_call(ego: &EgoState, tf: TextFrame, p: &EmbeddedParams) -> (String, String) {
+    let ahead = p.look_ahead_min + ego.speed() * p.look_ahead_time;
+    let a = tf.to_text(Vec2::new(-p.look_behind, p.corridor_half_width));
+    let b = tf.to_text(Vec2::new(ahead, -p.corridor_half_width));
+    let r = |v: f64| (v * 100.0).round() / 100.0;
+    (
+        "get_object_detections_in_range".into(),
+        json!({"x_start": r(a[0].min(b[0])), "x_end": r(a[0].max(b[0])),
+               "y_start": r(a[1].min(b[1])), "y_end": r(a[1].max(b[1]))})
+        .to_string(),
+    )
+}
+
+/// The prediction call for the nearest `max_prediction_ids` objects, if any.
+pub fn prediction_call(objects: &[SeenObject], p: &EmbeddedParams) -> Option<(String, String)> {
+    let mut near: Vec<&SeenObject> = objects.iter().collect();
+    near.sort_by(|a, b| {
+        a.position
+            .distance(Vec2::default())
+            .total_cmp(&b.position.distance(Vec2::default()))
+    });
+    let ids: Vec<u32> = near
+        .iter()
+        .take(p.max_prediction_ids)
+        .map(|o| o.id)
+        .collect();
+    (!ids.is_empty()).then(|| {
+        (
+            "get_future_trajectories_for_specific_objects".into(),
+            json!({ "object_ids": ids }).to_string(),
+        )
+    })
+}
+
+/// A notable object of the chain of thought.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NotableObject {
+    /// Id.
+    pub id: u32,
+    /// Class.
+    pub category: String,
+    /// Centre now.
+    pub position: Vec2,
+    /// Centre at `time`.
+    pub moving_to: Vec2,
+    /// When it comes within the ego's safe zone, seconds.
+    pub time: f64,
+}
+
+/// The reference's rule-based notable objects (facts 5.2): the ego forecast from its
+/// velocity and step change; each object's track (now + 6 steps); notable at the first
+/// step where it is ahead of the ego within W/2 + w/2 + 2 m sideways and L/2 + l/2 + 6 m
+/// forwards. Objects whose whole track is behind are skipped.
+pub fn notable_objects(
+    ego: &EgoState,
+    objects: &[SeenObject],
+    p: &EmbeddedParams,
+) -> Vec<NotableObject> {
+    let v = Vec2::new(ego.velocity.x * DT, ego.velocity.y * DT);
+    let a = ego.step_change();
+    let mut ego_track = [Vec2::default(); WAYPOINTS + 1];
+    for k in 1..=WAYPOINTS {
+        let m = (k - 1) as f64;
+        let step = Vec2::new((v.x + a.x * m).max(0.0), v.y + a.y * m);
+        ego_track[k] = Vec2::new(ego_track[k - 1].x + step.x, ego_track[k - 1].y + step.y);
+    }
+    let mut out = Vec::new();
+    for o in objects {
+        let track: Vec<Vec2> = (0..=WAYPOINTS).map(|k| o.at(k as f64 * DT)).collect();
+        if track.iter().all(|q| q.x <= 0.0) {
+            continue;
+        }
+        for k in 0..=WAYPOINTS {
+            let (e, q) = (ego_track[k], track[k]);
+            let side = (e.y - q.y).abs() < p.ego_width / 2.0 + o.width / 2.0 + 2.0;
+            let ahead = q.x > e.x && q.x - e.x < p.ego_length / 2.0 + o.length / 2.0 + 6.0;
+            if side && ahead {
+                out.push(NotableObject {
+                    id: o.id,
+                    category: o.category.clone(),
+                    position: o.position,
+                    moving_to: q,
+                    time: k as f64 * DT,
+                });
+                break;
+            }
+        }
+    }
+    out
+}
+
+/// The chain-of-thought text in its fixed form:
+///
+/// ```text
+/// Thoughts:
+///  - Notable Objects: car (id 3) at (0.50,12.30), moving to (0.40,9.00) at 1.5 second
+///    Potential Effects: within the safe zone of the ego-vehicle at 1.5 second
+/// ```
+/// or one `None` pair when nothing is notable.
+pub fn cot_text(notable: &[NotableObject], tf: TextFrame) -> String {
+    let pt = |v: Vec2| {
+        let t = tf.to_text(v);
+        format!("({},{})", num(t[0]), num(t[1]))
+    };
+    let mut s = String::from("Thoughts:\n");
+    if notable.is_empty() {
+        s.push_str(" - Notable Objects: None\n   Potential Effects: None\n");
+    }
+    for n in notable {
+        s.push_str(&format!(
+            " - Notable Objects: {} (id {}) at {}, moving to {} at {} second\n   Potential Effects: within the safe zone of the ego-vehicle at {} second\n",
+            n.category,
+            n.id,
+            pt(n.position),
+            pt(n.moving_to),
+            num(n.time),
+            num(n.time)
+        ));
+    }
+    s
+}
+
+/// Parses [`cot_text`] back: (category, id, time) per notable object. `Err` names the
+/// first line that does not have the form.
+pub fn parse_cot(text: &str) -> Result<Vec<(String, u32, f64)>, String> {
+    let mut lines = text.lines().map(str::trim_end).filter(|l| !l.is_empty());
+    if lines.next().map(str::trim) != Some("Thoughts:") {
+        return Err("the chain of thought must start with 'Thoughts:'".into());
+    }
+    let mut out = Vec::new();
+    let rest: Vec<&str> = lines.collect();
+    for chunk in rest.chunks(2) {
+        let obj = chunk[0].trim();
+        let eff = chunk.get(1).map(|s| s.trim()).unwrap_or("");
+        let body = obj
+            .strip_prefix("- Notable Objects: ")
+            .ok_or_else(|| format!("expected '- Notable Objects: ...', got '{obj}'"))?;
+        if !eff.starts_with("Potential Effects: ") {
+            return Err(format!("expected 'Potential Effects: ...', got '{eff}'"));
+        }
+        if body == "None" {
+            continue;
+        }
+        let (cat, rest) = body
+            .split_once(" (id ")
+            .ok_or_else(|| format!("no '(id N)' in '{body}'"))?;
+        let (id, rest) = rest
+            .split_once(')')
+            .ok_or_else(|| format!("unclosed id in '{body}'"))?;
+        let id: u32 = id.parse().map_err(|_| format!("bad id in '{body}'"))?;
+        let t = rest
+            .rsplit_once(" at ")
+            .and_then(|(_, t)| t.strip_suffix(" second"))
+            .and_then(|t| t.parse::<f64>().ok())
+            .ok_or_else(|| format!("no 'at T second' in '{body}'"))?;
+        out.push((cat.to_string(), id, t));
+    }
+    Ok(out)
+}
+
+/// A polyline from the ego (origin) through `pts`, walked by arc length.
+struct Path {
+    pts: Vec<Vec2>,
+    cum: Vec<f64>,
+}
+
+impl Path {
+    fn new(w: &Waypoints) -> Path {
+        let mut pts = vec![Vec2::default()];
+        let mut cum = vec![0.0];
+        for p in w {
+            let last = *pts.last().unwrap_or(&Vec2::default());
+            let d = last.distance(*p);
+            if d > 1e-6 {
+                cum.push(cum.last().copied().unwrap_or(0.0) + d);
+                pts.push(*p);
+            }
+        }
+        Path { pts, cum }
+    }
+
+    fn length(&self) -> f64 {
+        self.cum.last().copied().unwrap_or(0.0)
+    }
+
+    /// The point at arc length `s`, continuing straight past the end.
+    fn at(&self, s: f64) -> Vec2 {
+        let n = self.pts.len();
+        if n < 2 {
+            return Vec2::new(s.max(0.0), 0.0);
+        }
+        let i = match self.cum.iter().position(|c| *c >= s) {
+            Some(0) => 1,
+            Some(i) => i,
+            None => n - 1,
+        };
+        let (a, b) = (self.pts[i - 1], self.pts[i]);
+        let seg = self.cum[i] - self.cum[i - 1];
+        let w = (s - self.cum[i - 1]) / seg;
+        Vec2::new(a.x + (b.x - a.x) * w, a.y + (b.y - a.y) * w)
+    }
+
+    /// The path's sideways offset where it reaches `x` forward (straight on past the end).
+    fn lateral_at(&self, x: f64) -> f64 {
+        let n = self.pts.len();
+        if n < 2 {
+            return 0.0;
+        }
+        for i in 1..n {
+            let (a, b) = (self.pts[i - 1], self.pts[i]);
+            if x <= b.x && b.x > a.x {
+                let w = ((x - a.x) / (b.x - a.x)).clamp(0.0, 1.0);
+                return a.y + (b.y - a.y) * w;
+            }
+        }
+        let (a, b) = (self.pts[n - 2], self.pts[n - 1]);
+        if b.x - a.x > 1e-6 {
+            b.y + (b.y - a.y) / (b.x - a.x) * (x - b.x)
+        } else {
+            b.y
+        }
+    }
+}
+
+/// The kinematic forecast: constant yaw rate, speed changing by `accel_gain` x the
+/// measured forward acceleration (never below zero).
+pub fn kinematic_plan(ego: &EgoState, p: &EmbeddedParams) -> Waypoints {
+    let mut v = ego.speed();
+    let a = ego.acceleration.x * p.accel_gain;
+    let w = if v > 0.5 { ego.yaw_rate } else { 0.0 };
+    let (mut x, mut y, mut th) = (0.0_f64, 0.0_f64, 0.0_f64);
+    let h = 0.05;
+    let per = (DT / h).round() as usize;
+    let mut out = [Vec2::default(); WAYPOINTS];
+    for slot in out.iter_mut() {
+        for _ in 0..per {
+            v = (v + a * h).max(0.0);
+            x += v * th.cos() * h;
+            y += v * th.sin() * h;
+            th += w * h;
+        }
+        *slot = Vec2::new(x, y);
+    }
+    out
+}
+
+/// Blends the kinematic forecast with an experience's driven trajectory (base_link of
+/// its own frame) by `weight` in [0, 1].
+pub fn blend(kin: &Waypoints, exp: Option<&Waypoints>, weight: f64) -> Waypoints {
+    let Some(e) = exp else { return *kin };
+    let w = weight.clamp(0.0, 1.0);
+    std::array::from_fn(|i| {
+        Vec2::new(
+            kin[i].x * (1.0 - w) + e[i].x * w,
+            kin[i].y * (1.0 - w) + e[i].y * w,
+        )
+    })
+}
+
+/// What the motion planner decided about the leading object, for the trace.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LeaderNote {
+    /// Id of the object that constrained the plan most, if any.
+    pub object: Option<u32>,
+    /// Its class.
+    pub category: String,
+    /// Metres the plan was shortened at 3 s compared with the free path.
+    pub shortened_by: f64,
+}
+
+/// The embedded motion plan: `base` (kinematics blended with experience) gives the path
+/// and the free timing; an IDM rollout behind the objects in that path limits how far
+/// along it the ego gets at each step.
+pub fn motion_plan(
+    ego: &EgoState,
+    base: &Waypoints,
+    objects: &[SeenObject],
+    p: &EmbeddedParams,
+) -> (Waypoints, LeaderNote) {
+    let path = Path::new(base);
+    let free: Vec<f64> = {
+        let mut s = 0.0;
+        let mut prev = Vec2::default();
+        base.iter()
+            .map(|q| {
+                s += prev.distance(*q);
+                prev = *q;
+                s
+            })
+            .collect()
+    };
+    let v_free_end = if WAYPOINTS >= 2 {
+        (free[WAYPOINTS - 1] - free[WAYPOINTS - 2]) / DT
+    } else {
+        ego.speed()
+    };
+    let v_des = ego.speed().max(v_free_end).max(1.0);
+    let in_path = |q: Vec2, o: &SeenObject| {
+        (q.y - path.lateral_at(q.x)).abs() < p.ego_width / 2.0 + o.width / 2.0 + p.path_margin
+    };
+    // IDM rollout
+    let h = 0.05;
+    let per = (DT / h).round() as usize;
+    let (mut s, mut v) = (0.0_f64, ego.speed());
+    let mut limited = [0.0; WAYPOINTS];
+    let mut any_leader = false;
+    let mut leader_id: Option<(u32, String)> = None;
+    let look = [0.0, 0.5 * p.anticipation, p.anticipation];
+    for (k, slot) in limited.iter_mut().enumerate() {
+        for j in 0..per {
+            let tau = (k * per + j) as f64 * h;
+            // nearest blocking object: (gap, its speed along the path, id)
+            let mut lead: Option<(f64, f64, u32, &str)> = None;
+            for o in objects {
+                for (li, d) in look.iter().enumerate() {
+                    if li > 0 && p.anticipation <= 0.0 {
+                        break;
+                    }
+                    let q = o.at(tau + d);
+                    if !in_path(q, o) {
+                        continue;
+                    }
+                    // standing where it enters when anticipated; moving with its speed now
+                    let (qx, vx) = if li == 0 {
+                        let q2 = o.at(tau + 0.1);
+                        (q.x, (q2.x - q.x) / 0.1)
+                    } else {
+                        (q.x, 0.0)
+                    };
+                    let gap = qx - s - (p.ego_length + o.length) / 2.0;
+                    // beside or behind the ego's front: not a leader
+                    if qx - s < p.ego_length / 2.0 {
+                        continue;
+                    }
+                    if li > 0 && !o.is_pedestrian() && o.at(tau).x > s + 1.0 {
+                        // a vehicle ahead that will drift in: treat by its own motion only
+                        // when it is already in the path (li == 0)
+                        continue;
+                    }
+                    if lead.is_none_or(|l| gap < l.0) {
+                        lead = Some((gap, vx, o.id, &o.category));
+                    }
+                    break;
+                }
+            }
+            let a = match lead {
+                Some((gap, vl, id, cat)) => {
+                    any_leader = true;
+                    let dv = v - vl;
+                    let s_star = p.idm_min_gap
+                        + (v * p.idm_headway + v * dv / (2.0 * (p.idm_accel * p.idm_decel).sqrt()))
+                            .max(0.0);
+                    let acc = if gap <= 0.1 {
+                        -p.idm_max_decel
+                    } else {
+                        p.idm_accel * (1.0 - (v / v_des).powi(4) - (s_star / gap).powi(2))
+                    };
+                    if acc < 0.0 && leader_id.is_none() {
+                        leader_id = Some((id, cat.to_string()));
+                    }
+                    acc
+                }
+                None => p.idm_accel * (1.0 - (v / v_des).powi(4)),
+            };
+            let a = a.clamp(-p.idm_max_decel, p.idm_accel);
+            v = (v + a * h).max(0.0);
+            s += v * h;
+        }
+        *slot = s;
+    }
+    if !any_leader {
+        return (*base, LeaderNote::default());
+    }
+    let mut out = [Vec2::default(); WAYPOINTS];
+    let mut last = 0.0_f64;
+    for k in 0..WAYPOINTS {
+        let sk = free[k].min(limited[k]).max(last);
+        last = sk;
+        out[k] = if (sk - free[k]).abs() < 1e-9 {
+            base[k]
+        } else {
+            path.at(sk.min(path.length().max(sk)))
+        };
+    }
+    let note = LeaderNote {
+        shortened_by: (free[WAYPOINTS - 1] - last).max(0.0),
+        object: leader_id.as_ref().map(|l| l.0),
+        category: leader_id.map(|l| l.1).unwrap_or_default(),
+    };
+    (out, note)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ego::{Goal, OdomSample};
+
+    fn ego(v: f64) -> EgoState {
+        EgoState::from_sample(
+            &OdomSample {
+                stamp_ns: 0,
+                position: Vec2::default(),
+                yaw: 0.0,
+                velocity: Vec2::new(v, 0.0),
+                yaw_rate: 0.0,
+            },
+            Goal::Forward,
+        )
+    }
+
+    fn car(id: u32, x: f64, y: f64, vx: f64) -> SeenObject {
+        SeenObject {
+            id,
+            category: "car".into(),
+            position: Vec2::new(x, y),
+            length: 4.5,
+            width: 1.9,
+            yaw: 0.0,
+            velocity: Vec2::new(vx, 0.0),
+            future: (1..=6)
+                .map(|k| Vec2::new(x + vx * 0.5 * k as f64, y))
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn free_road_keeps_the_kinematic_plan() {
+        let p = EmbeddedParams::default();
+        let e = ego(10.0);
+        let base = kinematic_plan(&e, &p);
+        assert!((base[5].x - 30.0).abs() < 1e-6);
+        let (w, note) = motion_plan(&e, &base, &[car(1, 20.0, 7.0, 0.0)], &p);
+        assert_eq!(w, base);
+        assert_eq!(note.object, None);
+    }
+
+    #[test]
+    fn a_stopped_car_ahead_brings_the_ego_to_a_stop_behind_it() {
+        let p = EmbeddedParams::default();
+        let e = ego(10.0);
+        let base = kinematic_plan(&e, &p);
+        let (w, note) = motion_plan(&e, &base, &[car(4, 25.0, 0.3, 0.0)], &p);
+        assert_eq!(note.object, Some(4));
+        // stays behind the car's rear (25 - 2.25) minus the ego's half length
+        assert!(w[5].x < 25.0 - 2.25 - 2.04, "{w:?}");
+        assert!(w.windows(2).all(|s| s[1].x >= s[0].x));
+        // and the ego in front of a free lane keeps going
+        let (w2, _) = motion_plan(&e, &base, &[car(4, 60.0, 0.3, 10.0)], &p);
+        assert!((w2[5].x - 30.0).abs() < 1.0, "{w2:?}");
+    }
+
+    #[test]
+    fn a_pedestrian_about_to_cross_is_waited_for() {
+        let p = EmbeddedParams::default();
+        let e = ego(8.0);
+        let base = kinematic_plan(&e, &p);
+        // 15 m ahead, 4 m to the right, walking left at 1.5 m/s: in the path after ~2 s
+        let ped = SeenObject {
+            id: 9,
+            category: "pedestrian".into(),
+            position: Vec2::new(15.0, -4.0),
+            length: 0.7,
+            width: 0.7,
+            yaw: 1.57,
+            velocity: Vec2::new(0.0, 1.5),
+            future: (1..=6)
+                .map(|k| Vec2::new(15.0, -4.0 + 0.75 * k as f64))
+                .collect(),
+        };
+        let (w, note) = motion_plan(&e, &base, &[ped], &p);
+        assert_eq!(note.object, Some(9));
+        assert!(w[5].x < 15.0 - 2.0, "{w:?}");
+    }
+
+    #[test]
+    fn notable_objects_and_their_text_round_trip() {
+        let p = EmbeddedParams::default();
+        let e = ego(5.0);
+        let objs = [
+            car(2, 12.0, 0.5, 0.0),
+            car(3, -10.0, 0.0, 0.0),
+            car(5, 10.0, 9.0, 0.0),
+        ];
+        let n = notable_objects(&e, &objs, &p);
+        assert_eq!(n.len(), 1);
+        assert_eq!(n[0].id, 2);
+        // ahead 12 m: L/2 + l/2 + 6 = 10.29; the ego closes 2.5 m per step, so at step 1
+        assert_eq!(n[0].time, 0.5);
+        let text = cot_text(&n, TextFrame::Paper);
+        assert_eq!(
+            text,
+            "Thoughts:\n - Notable Objects: car (id 2) at (-0.50,12.00), moving to (-0.50,12.00) at 0.50 second\n   Potential Effects: within the safe zone of the ego-vehicle at 0.50 second\n"
+        );
+        assert_eq!(parse_cot(&text).unwrap(), vec![("car".to_string(), 2, 0.5)]);
+        assert_eq!(parse_cot(&cot_text(&[], TextFrame::Paper)).unwrap(), vec![]);
+        assert!(parse_cot("I think we should go").is_err());
+    }
+
+    #[test]
+    fn tool_json_converts_back_to_base_link() {
+        let v = json!({"objects": [{"id": 3, "category": "car", "position": [-0.5, 8.0],
+            "size": [1.9, 4.5], "yaw": std::f64::consts::FRAC_PI_2, "velocity": [0.0, 2.0]}]});
+        let mut o = objects_from_json(&v, TextFrame::Paper);
+        assert_eq!(o[0].position, Vec2::new(8.0, 0.5));
+        assert_eq!((o[0].length, o[0].width), (4.5, 1.9));
+        assert!(o[0].yaw.abs() < 1e-6);
+        let pv =
+            json!({"objects": [{"id": 3, "waypoints": [[-0.5, 9.0], [-0.5, 10.0]], "dt": 0.5}]});
+        attach_predictions(&mut o, &pv, TextFrame::Paper);
+        assert_eq!(o[0].future, vec![Vec2::new(9.0, 0.5), Vec2::new(10.0, 0.5)]);
+        assert_eq!(o[0].at(0.75), Vec2::new(9.5, 0.5));
+        assert_eq!(o[0].at(1.5), Vec2::new(11.0, 0.5));
+        let (name, args) = detection_call(&ego(0.0), TextFrame::Paper, &EmbeddedParams::default());
+        assert_eq!(name, "get_object_detections_in_range");
+        assert_eq!(
+            args,
+            r#"{"x_end":8.0,"x_start":-8.0,"y_end":25.0,"y_start":-8.0}"#
+        );
+    }
+}

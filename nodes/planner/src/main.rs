@@ -1,0 +1,3 @@
+//! `planner` executable (wiring comes next).
+
+fn main() {}
