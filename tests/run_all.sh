@@ -66,6 +66,7 @@ interop() {
 step "interop: rclpy, cyclonedds, ament layout (in netns)" interop
 bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
 step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
+step "converter: reference pickles -> bags (rosbags + our reader)" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/converter
 if [ $quick -eq 0 ]; then
   # the llm crate does not use RustDDS, so the patched target dir's artifacts serve it
   llama_peer() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/llm/run_llama_test.sh"; }
