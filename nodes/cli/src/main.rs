@@ -6,6 +6,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod demo;
+
 /// agent_driver: an LLM-agent motion planner as a ROS 2 node graph.
 #[derive(Parser)]
 #[command(version, about)]
@@ -29,6 +31,9 @@ enum Command {
     Eval(agent_driver_eval::EvalArgs),
     /// Start and supervise the node graph without ROS 2's launch system (see docs/launch.md).
     Launch(agent_driver_launcher::LaunchArgs),
+    /// The main job: start the graph, replay a scenario bag in lockstep, record the plans
+    /// and print the metric table next to the baselines.
+    Demo(demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +43,7 @@ fn main() -> ExitCode {
         Command::Generate(args) => agent_driver_scenario::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
+        Command::Demo(args) => demo::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,572 @@
+//! `agent_driver demo`: the main job. Starts the node graph as separate processes
+//! (through `agent_driver launch`), records the planner's results with `bag_recorder`,
+//! replays a scenario bag in lockstep with `bag_player`, then scores the recorded plans
+//! next to the baselines with the paper's metrics.
+//!
+//! With `--workers N` the bag's scenes are dealt round-robin into N shard bags, each
+//! replayed through its own graph on its own `ROS_DOMAIN_ID`; the recorded plans are
+//! merged into one bag before scoring, so the table is the same as a single run's
+//! whenever the planner is deterministic (the embedded reasoner is).
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use agent_driver_bag::{BagReader, BagWriter, WriterOptions};
+use anyhow::{bail, Context, Result};
+
+/// The planner's result topic (what is recorded and scored).
+const PLAN_TOPIC: &str = "/agent_driver/plan";
+/// The planner's reasoning trace (recorded beside the plans for inspection).
+const TRACE_TOPIC: &str = "/agent_driver/trace";
+/// The topic that marks a keyframe's scene.
+const SCENE_TOPIC: &str = "/agent_driver/scene";
+/// Topics whose subscribers the player waits for: the graph's inputs.
+const GRAPH_INPUTS: [&str; 7] = [
+    "/perception/object_recognition/detection/objects",
+    "/perception/object_recognition/objects",
+    "/perception/occupancy/forecast",
+    "/perception/map/bev",
+    "/localization/kinematic_state",
+    "/localization/acceleration",
+    "/planning/mission_goal",
+];
+
+/// Options of `agent_driver demo`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DemoArgs {
+    /// The scenario bag to replay.
+    #[arg(long, default_value = "bags/val")]
+    pub bag: PathBuf,
+    /// Directory for the recorded bags, logs, metrics JSON and plots (replaced).
+    #[arg(long, default_value = "target/demo")]
+    pub out: PathBuf,
+    /// Independent graphs replaying a shard of the scenes each, on distinct domain ids.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// ROS_DOMAIN_ID of the first graph; worker i uses this + i.
+    #[arg(long, default_value_t = 42)]
+    pub domain_id: u16,
+    /// The planner's reasoner: `embedded` (offline, deterministic) or `openai` (any
+    /// OpenAI-compatible endpoint; key from the environment variable the planner's
+    /// params name, never from the command line).
+    #[arg(long, default_value = "embedded", value_parser = ["embedded", "openai"])]
+    pub reasoner: String,
+    /// Base URL of the OpenAI-compatible endpoint (with `--reasoner openai`).
+    #[arg(long, value_name = "URL")]
+    pub llm_base_url: Option<String>,
+    /// Model name at that endpoint (with `--reasoner openai`).
+    #[arg(long)]
+    pub llm_model: Option<String>,
+    /// Extra parameter rules for the nodes, `[NODE:]NAME:=VALUE` (repeatable).
+    #[arg(short = 'p', long = "param", value_name = "RULE")]
+    pub params: Vec<String>,
+    /// Directory of the node executables [default: beside this program].
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// Directory of the params files [default: ./params].
+    #[arg(long, value_name = "DIR", default_value = "params")]
+    pub params_dir: PathBuf,
+    /// Seconds the player waits for each keyframe's PlanResult before moving on.
+    #[arg(long, default_value_t = 30.0)]
+    pub lockstep_timeout: f64,
+    /// Seconds to wait for the graph to come up before replaying anyway.
+    #[arg(long, default_value_t = 60.0)]
+    pub startup_timeout: f64,
+    /// Also draw one BEV PNG per scene into OUT/plots.
+    #[arg(long)]
+    pub plot: bool,
+}
+
+/// One worker's processes and files.
+struct Worker {
+    index: usize,
+    domain_id: u16,
+    dir: PathBuf,
+    input: PathBuf,
+    keyframes: usize,
+}
+
+/// Runs the main job and prints the metric table; fails when any keyframe lacks a plan.
+pub fn run(args: &DemoArgs) -> Result<ExitCode> {
+    if args.workers == 0 || args.workers > 32 {
+        bail!("--workers must be 1..=32, got {}", args.workers);
+    }
+    if args.reasoner == "openai" && args.llm_base_url.is_none() {
+        bail!("--reasoner openai needs --llm-base-url (and usually --llm-model)");
+    }
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()
+            .context("locating this program")?
+            .parent()
+            .map(Path::to_path_buf)
+            .context("this program has no directory")?,
+    };
+    for exe in ["bag_player", "bag_recorder", "planner", "tool_server"] {
+        if !bin_dir.join(exe).is_file() {
+            bail!(
+                "no {exe} in {} (build the workspace's binaries, or give --bin-dir)",
+                bin_dir.display()
+            );
+        }
+    }
+    if args.out.exists() {
+        std::fs::remove_dir_all(&args.out)
+            .with_context(|| format!("clearing {}", args.out.display()))?;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+
+    let shards = shard_bag(&args.bag, &args.out, args.workers)?;
+    let total: usize = shards.iter().map(|s| s.1).sum();
+    let workers: Vec<Worker> = shards
+        .into_iter()
+        .enumerate()
+        .map(|(i, (input, keyframes))| Worker {
+            index: i,
+            domain_id: args.domain_id + i as u16,
+            dir: args.out.join(format!("worker-{i}")),
+            input,
+            keyframes,
+        })
+        .collect();
+    eprintln!(
+        "demo: replaying {} keyframes of {} through {} graph(s), reasoner {}",
+        total,
+        args.bag.display(),
+        workers.len(),
+        args.reasoner
+    );
+
+    let progress = Progress::new(total);
+    let started = Instant::now();
+    let results: Vec<Result<PathBuf>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = workers
+            .iter()
+            .map(|w| {
+                let progress = progress.clone();
+                let bin_dir = bin_dir.clone();
+                scope.spawn(move || run_worker(args, &bin_dir, w, &progress))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))
+            })
+            .collect()
+    });
+    progress.finish();
+    let elapsed = started.elapsed();
+    let mut plan_bags = Vec::new();
+    for (w, r) in workers.iter().zip(results) {
+        plan_bags.push(r.with_context(|| format!("worker {}", w.index))?);
+    }
+    let plans = if plan_bags.len() == 1 {
+        plan_bags.remove(0)
+    } else {
+        let merged = args.out.join("plans");
+        merge_plan_bags(&plan_bags, &merged)?;
+        merged
+    };
+    eprintln!(
+        "demo: replay took {:.1} s ({:.1} keyframes/s)\n",
+        elapsed.as_secs_f64(),
+        total as f64 / elapsed.as_secs_f64().max(1e-9)
+    );
+
+    let eval = agent_driver_eval::EvalArgs {
+        scenario: args.bag.clone(),
+        plans: vec![format!(
+            "agent_driver-{}={}",
+            args.reasoner,
+            plans.display()
+        )],
+        plan_topic: PLAN_TOPIC.to_string(),
+        baselines: true,
+        allow_missing: false,
+        json: Some(args.out.join("metrics.json")),
+        plot: args.plot.then(|| args.out.join("plots")),
+    };
+    agent_driver_eval::run(&eval)?;
+    eprintln!(
+        "demo: metrics JSON in {}",
+        args.out.join("metrics.json").display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Deals the bag's scenes round-robin into `n` shard bags (the bag itself when `n == 1`);
+/// returns each shard's path and keyframe count.
+fn shard_bag(bag: &Path, out: &Path, n: usize) -> Result<Vec<(PathBuf, usize)>> {
+    let reader = BagReader::open(bag).with_context(|| format!("opening {}", bag.display()))?;
+    if let Err(e) = reader.check() {
+        bail!("the scenario bag {} is damaged: {e}", bag.display());
+    }
+    // keyframe (log time) -> scene index, in order of first appearance
+    let mut scene_of_time: BTreeMap<u64, usize> = BTreeMap::new();
+    let mut scene_index: BTreeMap<String, usize> = BTreeMap::new();
+    for m in reader.messages().filter(|m| &*m.topic == SCENE_TOPIC) {
+        let frame: agent_driver_interfaces::agent_driver_msgs::msg::SceneFrame = m.decode()?;
+        let next = scene_index.len();
+        let idx = *scene_index.entry(frame.scene_token).or_insert(next);
+        scene_of_time.insert(m.log_time, idx);
+    }
+    if scene_of_time.is_empty() {
+        bail!(
+            "{} has no {SCENE_TOPIC} messages: not a scenario bag (see docs/bags.md)",
+            bag.display()
+        );
+    }
+    if n == 1 {
+        return Ok(vec![(bag.to_path_buf(), scene_of_time.len())]);
+    }
+    let mut shards = Vec::with_capacity(n);
+    for w in 0..n {
+        let dir = out.join(format!("shard-{w}"));
+        let mut writer = BagWriter::create(&dir, WriterOptions::default())?;
+        let mut ids = BTreeMap::new();
+        for t in reader.topics() {
+            let id = writer.add_topic_with_hash(
+                &t.name,
+                &t.type_name,
+                &t.definition,
+                &t.offered_qos,
+                &t.type_description_hash,
+            )?;
+            ids.insert(t.name.clone(), id);
+        }
+        let mut keyframes = 0;
+        for m in reader.messages() {
+            // a message belongs to the scene of its keyframe (same log time)
+            let Some(&scene) = scene_of_time.get(&m.log_time) else {
+                continue;
+            };
+            if scene % n != w {
+                continue;
+            }
+            if &*m.topic == SCENE_TOPIC {
+                keyframes += 1;
+            }
+            writer.write(ids[&*m.topic], m.log_time, m.publish_time, &m.data)?;
+        }
+        writer.finish()?;
+        shards.push((dir, keyframes));
+    }
+    Ok(shards)
+}
+
+/// Copies the PlanResults of several recorded bags into one bag.
+fn merge_plan_bags(bags: &[PathBuf], out: &Path) -> Result<()> {
+    let mut writer = BagWriter::create(out, WriterOptions::default())?;
+    let mut id = None;
+    for bag in bags {
+        let reader = BagReader::open(bag).with_context(|| format!("opening {}", bag.display()))?;
+        for d in reader.damage() {
+            eprintln!("demo: warning: {}: {d}", bag.display());
+        }
+        let Some(topic) = reader.topic(PLAN_TOPIC) else {
+            continue;
+        };
+        let tid = match id {
+            Some(t) => t,
+            None => {
+                let t = writer.add_topic_with_hash(
+                    &topic.name,
+                    &topic.type_name,
+                    &topic.definition,
+                    &topic.offered_qos,
+                    &topic.type_description_hash,
+                )?;
+                id = Some(t);
+                t
+            }
+        };
+        for m in reader.messages().filter(|m| &*m.topic == PLAN_TOPIC) {
+            writer.write(tid, m.log_time, m.publish_time, &m.data)?;
+        }
+    }
+    writer.finish()?;
+    Ok(())
+}
+
+/// A child process that is asked to stop with SIGINT, then killed.
+struct Managed {
+    name: String,
+    child: Child,
+}
+
+impl Managed {
+    fn spawn(name: &str, mut cmd: Command, log: &Path) -> Result<Managed> {
+        let file =
+            std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        cmd.stdout(file.try_clone()?)
+            .stderr(file)
+            .stdin(Stdio::null());
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting {name} ({cmd:?})"))?;
+        Ok(Managed {
+            name: name.to_string(),
+            child,
+        })
+    }
+
+    /// SIGINT, wait up to `grace`, then SIGKILL; returns whether it exited by itself.
+    fn stop(&mut self, grace: Duration) -> bool {
+        if let Ok(Some(_)) = self.child.try_wait() {
+            return true;
+        }
+        // SAFETY: kill(2) on our own child's pid has no memory effects.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGINT);
+        }
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        eprintln!(
+            "demo: {} did not stop within {grace:?}; killing it",
+            self.name
+        );
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        false
+    }
+}
+
+impl Drop for Managed {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// One graph: launch, recorder, lockstep player; returns the recorded plan bag.
+fn run_worker(args: &DemoArgs, bin_dir: &Path, w: &Worker, progress: &Progress) -> Result<PathBuf> {
+    std::fs::create_dir_all(&w.dir)?;
+    let domain = w.domain_id.to_string();
+    let me = std::env::current_exe().context("locating this program")?;
+
+    let mut launch = Command::new(&me);
+    launch
+        .arg("launch")
+        .arg("--bin-dir")
+        .arg(bin_dir)
+        .arg("--params-dir")
+        .arg(&args.params_dir)
+        .arg("--domain-id")
+        .arg(&domain);
+    for rule in planner_rules(args) {
+        launch.arg("-p").arg(rule);
+    }
+    let mut graph = Managed::spawn("graph", launch, &w.dir.join("graph.log"))?;
+
+    let plans = w.dir.join("plans");
+    let mut recorder_cmd = Command::new(bin_dir.join("bag_recorder"));
+    recorder_cmd
+        .arg("-o")
+        .arg(&plans)
+        .arg("--topics")
+        .arg(format!("{PLAN_TOPIC},{TRACE_TOPIC}"))
+        .env("ROS_DOMAIN_ID", &domain);
+    let mut recorder = Managed::spawn("bag_recorder", recorder_cmd, &w.dir.join("recorder.log"))?;
+
+    let mut player = Command::new(bin_dir.join("bag_player"));
+    player
+        .arg(&w.input)
+        .arg("--lockstep")
+        .arg("--lockstep-timeout")
+        .arg(args.lockstep_timeout.to_string())
+        .arg("--wait-for-subscribers")
+        .arg(args.startup_timeout.to_string())
+        .arg("--wait-for")
+        .arg(GRAPH_INPUTS.join(","))
+        .arg("--settle")
+        .arg("2.0")
+        .arg("--progress-interval")
+        .arg("0.2")
+        .env("ROS_DOMAIN_ID", &domain)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = player.spawn().context("starting bag_player")?;
+    let log = Arc::new(Mutex::new(
+        std::fs::File::create(w.dir.join("player.log")).context("creating player.log")?,
+    ));
+    let stderr = child.stderr.take().context("player stderr")?;
+    let err_log = log.clone();
+    let err_thread = std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = writeln!(err_log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
+        }
+    });
+    let stdout = child.stdout.take().context("player stdout")?;
+    let mut last_done = 0;
+    let mut timeouts = 0;
+    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+        let _ = writeln!(log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
+        if let Some(done) = parse_keyframe_progress(&line) {
+            progress.advance(done.saturating_sub(last_done));
+            last_done = done.max(last_done);
+        }
+        if line.contains("lockstep timeout") {
+            timeouts += 1;
+        }
+    }
+    let status = child.wait().context("waiting for bag_player")?;
+    let _ = err_thread.join();
+    progress.advance(w.keyframes.saturating_sub(last_done));
+    // the last PlanResult has arrived (lockstep), give the recorder a moment to write it
+    std::thread::sleep(Duration::from_millis(300));
+    recorder.stop(Duration::from_secs(10));
+    graph.stop(Duration::from_secs(15));
+    if !status.success() {
+        bail!(
+            "bag_player failed ({status}); see {}",
+            w.dir.join("player.log").display()
+        );
+    }
+    if timeouts > 0 {
+        eprintln!(
+            "demo: worker {}: {timeouts} keyframes timed out waiting for a plan (see {})",
+            w.index,
+            w.dir.join("graph.log").display()
+        );
+    }
+    Ok(plans)
+}
+
+/// The `-p` rules the demo gives the planner (and the user's own).
+fn planner_rules(args: &DemoArgs) -> Vec<String> {
+    let mut rules = vec![format!("planner:reasoner:={}", args.reasoner)];
+    if let Some(url) = &args.llm_base_url {
+        rules.push(format!("planner:llm.base_url:={url}"));
+    }
+    if let Some(model) = &args.llm_model {
+        rules.push(format!("planner:llm.model:={model}"));
+    }
+    rules.extend(args.params.iter().cloned());
+    rules
+}
+
+/// `bag_player: keyframe 12/80 ...` -> 12.
+fn parse_keyframe_progress(line: &str) -> Option<usize> {
+    let rest = line.strip_prefix("bag_player: keyframe ")?;
+    rest.split('/').next()?.trim().parse().ok()
+}
+
+/// A progress bar on stderr shared by the workers.
+#[derive(Clone)]
+struct Progress {
+    done: Arc<AtomicUsize>,
+    total: usize,
+    started: Instant,
+    tty: bool,
+    last_print: Arc<Mutex<Instant>>,
+}
+
+impl Progress {
+    fn new(total: usize) -> Progress {
+        Progress {
+            done: Arc::new(AtomicUsize::new(0)),
+            total,
+            started: Instant::now(),
+            tty: std::io::stderr().is_terminal(),
+            last_print: Arc::new(Mutex::new(Instant::now() - Duration::from_secs(10))),
+        }
+    }
+
+    fn advance(&self, n: usize) {
+        if n == 0 {
+            return;
+        }
+        let done = (self.done.fetch_add(n, Ordering::SeqCst) + n).min(self.total);
+        let mut last = self.last_print.lock().unwrap_or_else(|e| e.into_inner());
+        // a terminal gets a live bar; a log gets a line every few seconds
+        let every = if self.tty {
+            Duration::from_millis(100)
+        } else {
+            Duration::from_secs(5)
+        };
+        if last.elapsed() < every && done < self.total {
+            return;
+        }
+        *last = Instant::now();
+        self.print(done);
+    }
+
+    fn print(&self, done: usize) {
+        let width = 30;
+        let filled = (done * width).checked_div(self.total).unwrap_or(width);
+        let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
+        let rate = done as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        let end = if self.tty { "\r" } else { "\n" };
+        eprint!("[{bar}] {done}/{} keyframes, {rate:.1}/s{end}", self.total);
+    }
+
+    fn finish(&self) {
+        self.print(self.done.load(Ordering::SeqCst).min(self.total));
+        if self.tty {
+            eprintln!();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keyframe_progress_lines_parse() {
+        assert_eq!(
+            parse_keyframe_progress(
+                "bag_player: keyframe 12/80 (bag +5.5 s), 300 messages, lockstep 12 matched / 0 timeouts"
+            ),
+            Some(12)
+        );
+        assert_eq!(
+            parse_keyframe_progress("bag_player: subscribers ready"),
+            None
+        );
+        assert_eq!(parse_keyframe_progress("keyframe 1/2"), None);
+    }
+
+    #[test]
+    fn planner_rules_carry_the_reasoner_and_endpoint() {
+        let args = DemoArgs {
+            bag: "b".into(),
+            out: "o".into(),
+            workers: 1,
+            domain_id: 1,
+            reasoner: "openai".into(),
+            llm_base_url: Some("http://127.0.0.1:8080/v1".into()),
+            llm_model: Some("m".into()),
+            params: vec!["tool_server:ring_size:=5".into()],
+            bin_dir: None,
+            params_dir: "params".into(),
+            lockstep_timeout: 1.0,
+            startup_timeout: 1.0,
+            plot: false,
+        };
+        assert_eq!(
+            planner_rules(&args),
+            vec![
+                "planner:reasoner:=openai",
+                "planner:llm.base_url:=http://127.0.0.1:8080/v1",
+                "planner:llm.model:=m",
+                "tool_server:ring_size:=5"
+            ]
+        );
+    }
+}
