@@ -1,23 +1,41 @@
 #!/usr/bin/env bash
-# demo.sh — the main job. Does all set-up on a fresh machine, then runs the graph.
+# demo.sh [--release] [--no-netns] [DEMO-OPTIONS...] — the main job.
 #
-# Until the planner graph exists this is a smoke run of the probe graph: our Rust
-# graph_probe node and a real rclpy node (ROS 2 Jazzy, rmw_fastrtps_cpp) exchange
-# messages, a service call and a parameter change over DDS. On these machines DDS runs
-# inside a private network namespace (../shared/tools/netns-run); pass --no-netns on a
-# machine of your own.
+# Builds the workspace's executables (with the RustDDS fix, launch_scripts/cargo_patched.sh),
+# then runs `agent_driver demo`: the seven nodes as separate processes, the bundled
+# validation bag (bags/val) replayed in lockstep, the planner's results recorded and
+# scored with the paper's metrics next to the baselines. Output in target/demo/.
+#
+# DDS stays inside a private network namespace when this checkout sits beside the
+# workplace's ../shared/tools/netns-run (as on the project's machines); on a machine of
+# your own it runs plain (or force that with --no-netns). Any further options go to
+# `agent_driver demo` (see `agent_driver demo --help`), e.g. `--workers 2`, `--plot`,
+# `--reasoner openai --llm-base-url http://127.0.0.1:8080/v1 --llm-model NAME`.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-use_netns=1
-[ "${1:-}" = "--no-netns" ] && use_netns=0
-"$root/tests/setup_env.sh"
-"$root/launch_scripts/cargo_patched.sh" build -q -p agent_driver_graph_probe
-# shellcheck disable=SC1091
-. "$root/tests/env.sh"
-export AGENT_DRIVER_BIN_DIR="$root/target/rustdds-patched/debug"
-cmd=("$root/.venv/bin/python3" "$root/launch_scripts/probe_demo.py")
-if [ $use_netns -eq 1 ]; then
-  exec "$root/../shared/tools/netns-run" "${cmd[@]}"
+profile=debug
+use_netns=auto
+demo_args=()
+for a in "$@"; do
+  case "$a" in
+    --release) profile=release ;;
+    --no-netns) use_netns=0 ;;
+    *) demo_args+=("$a") ;;
+  esac
+done
+build_flags=(build --workspace --bins -q)
+[ "$profile" = release ] && build_flags+=(--release)
+echo "demo: building the executables ($profile; the first build takes several minutes)" >&2
+"$root/launch_scripts/cargo_patched.sh" "${build_flags[@]}"
+bin="$root/target/rustdds-patched/$profile"
+cmd=("$bin/agent_driver" demo --bin-dir "$bin" --params-dir "$root/params"
+  --bag "$root/bags/val" --out "$root/target/demo" "${demo_args[@]}")
+netns_run="$root/../shared/tools/netns-run"
+if [ "$use_netns" = auto ]; then
+  if [ -x "$netns_run" ]; then use_netns=1; else use_netns=0; fi
+fi
+if [ "$use_netns" = 1 ]; then
+  exec "$netns_run" "${cmd[@]}"
 else
   exec "${cmd[@]}"
 fi

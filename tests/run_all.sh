@@ -64,6 +64,8 @@ interop() {
   "$netns_run" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/interop tests/install "$@"
 }
 step "interop: rclpy, cyclonedds, ament layout (in netns)" interop
+e2e() { need_netns && "$netns_run" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/e2e; }
+step "e2e: replay bags/val through the whole graph (in netns)" e2e
 bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
 step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
 step "converter: reference pickles -> bags (rosbags + our reader)" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/converter
