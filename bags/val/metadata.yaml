@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 109000000000
+    nanoseconds: 228000000000
   files:
   - duration:
-      nanoseconds: 109000000000
-    message_count: 1155
+      nanoseconds: 228000000000
+    message_count: 2310
     path: val_0.mcap
     starting_time:
       nanoseconds_since_epoch: 1600000000000000000
-  message_count: 1155
+  message_count: 2310
   relative_file_paths:
   - val_0.mcap
   ros_distro: agent_driver
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1600000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /localization/kinematic_state
       offered_qos_profiles: |-
@@ -41,7 +41,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: nav_msgs/msg/Odometry
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /localization/acceleration
       offered_qos_profiles: |-
@@ -63,7 +63,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: geometry_msgs/msg/AccelWithCovarianceStamped
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /planning/mission_goal
       offered_qos_profiles: |-
@@ -85,7 +85,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: agent_driver_msgs/msg/MissionGoal
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /perception/object_recognition/detection/objects
       offered_qos_profiles: |-
@@ -107,7 +107,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: autoware_perception_msgs/msg/DetectedObjects
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /perception/object_recognition/objects
       offered_qos_profiles: |-
@@ -129,7 +129,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: autoware_perception_msgs/msg/PredictedObjects
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /perception/occupancy/forecast
       offered_qos_profiles: |-
@@ -151,7 +151,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: agent_driver_msgs/msg/OccupancyForecast
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /perception/map/bev
       offered_qos_profiles: |-
@@ -173,7 +173,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: agent_driver_msgs/msg/BevMap
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /ground_truth/ego_future
       offered_qos_profiles: |-
@@ -195,7 +195,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: nav_msgs/msg/Path
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /ground_truth/occupancy/vehicles
       offered_qos_profiles: |-
@@ -217,7 +217,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: agent_driver_msgs/msg/OccupancyForecast
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /ground_truth/occupancy/pedestrians
       offered_qos_profiles: |-
@@ -239,7 +239,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: agent_driver_msgs/msg/OccupancyForecast
       type_description_hash: ''
-  - message_count: 105
+  - message_count: 210
     topic_metadata:
       name: /agent_driver/scene
       offered_qos_profiles: |-

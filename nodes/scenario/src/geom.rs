@@ -165,9 +165,17 @@ impl Polyline {
 
     /// Arc length and signed lateral offset (left positive) of the nearest point.
     pub fn project(&self, q: V2) -> (f64, f64) {
+        self.project_within(q, f64::NEG_INFINITY, f64::INFINITY)
+    }
+
+    /// Like [`Polyline::project`], searching only the segments that overlap arc lengths
+    /// [s_lo, s_hi] (a point that is known to be near that stretch).
+    pub fn project_within(&self, q: V2, s_lo: f64, s_hi: f64) -> (f64, f64) {
         let mut best = (f64::INFINITY, 0.0, 0.0);
         let n = self.pts.len();
-        for i in 0..n - 1 {
+        let i_lo = self.s.partition_point(|x| *x < s_lo).saturating_sub(1).min(n - 2);
+        let i_hi = self.s.partition_point(|x| *x <= s_hi).clamp(i_lo + 1, n - 1);
+        for i in i_lo..i_hi {
             let a = self.pts[i];
             let d = self.pts[i + 1] - a;
             let len2 = d.dot(d);

@@ -332,8 +332,12 @@ impl World {
                     continue;
                 }
                 let agent = &self.agents[j];
+                let here = others[i].pose.p;
                 let mut consider = |q: V2, vel: V2, yaw: f64, tau: f64| -> Option<f64> {
-                    let (so, lo) = m.path.project(q);
+                    if (q - here).norm() > 95.0 {
+                        return None;
+                    }
+                    let (so, lo) = m.path.project_within(q, m.s - 15.0, m.s + 110.0);
                     let (_, pyaw) = m.path.at(so);
                     let dy = yaw - pyaw;
                     let (c, s) = (dy.cos().abs(), dy.sin().abs());
@@ -432,7 +436,10 @@ impl World {
                 continue;
             }
             for (k, o) in others.iter().enumerate().skip(1) {
-                let (so, lo) = m.path.project(o.pose.p);
+                if (o.pose.p - others[0].pose.p).norm() > 80.0 {
+                    continue;
+                }
+                let (so, lo) = m.path.project_within(o.pose.p, m.s - 90.0, m.s + 90.0);
                 let hwo = o.width / 2.0;
                 if k == j {
                     if (lo - d_alt).abs() < hwo + ego_hw + 0.7 {
