@@ -87,3 +87,21 @@ def test_installed_executable_runs_and_rejects_bad_ros_args(prefix):
     assert res.returncode != 0
     assert "panicked" not in res.stderr
     assert "novalue" in res.stderr
+
+
+def test_launch_file_and_params_are_installed_in_the_share_dir(prefix):
+    # resolved as the launch file itself does, through the real ament_index_python
+    code = ("from ament_index_python.packages import get_package_share_directory as g\n"
+            "print(g('agent_driver'))\n")
+    run_env = {**os.environ, "AMENT_PREFIX_PATH": sourced_env(prefix)["AMENT_PREFIX_PATH"]}
+    share = Path(subprocess.run([str(REPO / ".venv" / "bin" / "python3"), "-c", code], capture_output=True,
+                                text=True, check=True, env=run_env).stdout.strip())
+    assert share == prefix / "share/agent_driver"
+    launch = share / "launch/agent_driver.launch.py"
+    assert launch.read_bytes() == (REPO / "launch_scripts/agent_driver.launch.py").read_bytes()
+    params = sorted((REPO / "params").glob("*.yaml"))
+    assert params
+    for p in params:
+        assert (share / "params" / p.name).read_bytes() == p.read_bytes(), p.name
+    assert sorted(x.name for x in (share / "params/commonsense").iterdir()) == \
+        sorted(x.name for x in (REPO / "params/commonsense").iterdir())
