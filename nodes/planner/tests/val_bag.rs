@@ -1,0 +1,112 @@
+//! The embedded reasoner on the sample validation bag, scored with `agent_driver_eval`
+//! against the bag's ground truth: it must beat the constant-velocity plan on L2 and not
+//! collide more often. Prints both metric rows (`--nocapture`) for tuning.
+
+mod support;
+
+use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
+use agent_driver_eval::{aggregate, score_baseline, score_plans, Baseline, Metrics};
+use agent_driver_planner::access::{BuiltinRules, LocalTools};
+use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::DrivingPlan;
+use agent_driver_tools::{ToolParams, ToolRegistry};
+
+fn row(name: &str, m: &Metrics) -> String {
+    let s = &m.stp3;
+    format!(
+        "{name:<18} L2 1/2/3/avg {:.3} {:.3} {:.3} {:.3}  coll% {:.2} {:.2} {:.2} {:.2}  uniad coll% avg {:.2}",
+        s.l2[0], s.l2[1], s.l2[2], s.l2[3],
+        s.collision_percent[0], s.collision_percent[1], s.collision_percent[2], s.collision_percent[3],
+        m.uniad.collision_percent[3]
+    )
+}
+
+#[test]
+fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
+    let bag = support::replay::val_bag();
+    let frames = support::replay::load(&bag);
+    assert!(frames.len() > 50, "only {} keyframes", frames.len());
+    let registry = ToolRegistry::new(ToolParams::default());
+    let cfg = ChainConfig::default();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()
+        .unwrap();
+    let mut plans = PlanSet::default();
+    let (mut plan_agree, mut labelled, mut notes, mut reflected) = (0, 0, 0, 0);
+    for f in &frames {
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &f.frame,
+        };
+        let inputs = FrameInputs {
+            stamp: &f.stamp,
+            ego: &f.ego,
+            frame: &f.frame,
+            missing: &[],
+        };
+        let services = Services {
+            tools: &tools,
+            tools_fallback: None,
+            memory: &BuiltinRules,
+            memory_fallback: None,
+        };
+        let out = rt.block_on(plan_frame(&inputs, &services, &Reasoner::Embedded, &cfg));
+        // the chain itself ran (tools in-process); only reflection may add a note
+        assert!(
+            out.reason.is_empty() || out.reason.starts_with("reflection"),
+            "{}: {}",
+            f.stamp_ns,
+            out.reason
+        );
+        if !out.reason.is_empty() {
+            notes += 1;
+        }
+        if out.source == agent_driver_planner::Source::Reflected {
+            reflected += 1;
+        }
+        if let (Some(p), Some(gt)) = (out.plan, f.future) {
+            labelled += 1;
+            if p == DrivingPlan::label_future(f.ego.last_step(), &gt) {
+                plan_agree += 1;
+            }
+        }
+        plans.plans.insert(
+            f.stamp_ns,
+            Plan {
+                waypoints: out.waypoints.iter().map(|p| [p.x, p.y]).collect(),
+                before_reflection: out.before_reflection.iter().map(|p| [p.x, p.y]).collect(),
+                source: out.source.as_str().into(),
+            },
+        );
+    }
+    let scenario = load_scenario(&bag).unwrap();
+    let ours = aggregate(
+        &score_plans(&scenario.frames, "embedded", &plans, false)
+            .unwrap()
+            .frames,
+    )
+    .unwrap();
+    let cv = aggregate(
+        &score_baseline(&scenario.frames, Baseline::ConstantVelocity)
+            .unwrap()
+            .frames,
+    )
+    .unwrap();
+    println!("{}", row("constant_velocity", &cv));
+    println!("{}", row("embedded", &ours));
+    println!("driving plan = ground-truth label on {plan_agree}/{labelled} frames; {reflected} reflected, {notes} reflection results rejected");
+    assert!(
+        ours.stp3.l2[3] < cv.stp3.l2[3],
+        "L2 {} not below constant velocity {}",
+        ours.stp3.l2[3],
+        cv.stp3.l2[3]
+    );
+    let colls = |m: &Metrics| m.stp3.collisions_per_step.iter().sum::<u64>();
+    assert!(
+        colls(&ours) <= colls(&cv),
+        "{} collisions vs {}",
+        colls(&ours),
+        colls(&cv)
+    );
+}
