@@ -80,6 +80,17 @@ pub struct DemoArgs {
     /// Also draw one BEV PNG per scene into OUT/plots.
     #[arg(long)]
     pub plot: bool,
+    /// The experience store the memory service serves; built from `--train-bags` when
+    /// it does not exist yet.
+    #[arg(
+        long,
+        default_value = "target/memory/experience.sqlite",
+        value_name = "FILE"
+    )]
+    pub memory_store: PathBuf,
+    /// Training bags the experience store is built from.
+    #[arg(long, default_value = "bags/train", value_name = "BAG")]
+    pub train_bags: Vec<PathBuf>,
 }
 
 /// One worker's processes and files.
@@ -122,6 +133,25 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
 
+    if !args.memory_store.exists() {
+        eprintln!(
+            "demo: building the experience memory {} from {}",
+            args.memory_store.display(),
+            args.train_bags
+                .iter()
+                .map(|b| b.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        crate::memory_build::run(&crate::memory_build::MemoryBuildArgs {
+            bags: args.train_bags.clone(),
+            out: args.memory_store.clone(),
+            overwrite: false,
+            jsonl: None,
+        })?;
+    }
+    let store = std::path::absolute(&args.memory_store)?;
+
     let shards = shard_bag(&args.bag, &args.out, args.workers)?;
     let total: usize = shards.iter().map(|s| s.1).sum();
     let workers: Vec<Worker> = shards
@@ -151,7 +181,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
             .map(|w| {
                 let progress = progress.clone();
                 let bin_dir = bin_dir.clone();
-                scope.spawn(move || run_worker(args, &bin_dir, w, &progress))
+                let store = store.clone();
+                scope.spawn(move || run_worker(args, &bin_dir, &store, w, &progress))
             })
             .collect();
         handles
@@ -354,7 +385,13 @@ impl Drop for Managed {
 }
 
 /// One graph: launch, recorder, lockstep player; returns the recorded plan bag.
-fn run_worker(args: &DemoArgs, bin_dir: &Path, w: &Worker, progress: &Progress) -> Result<PathBuf> {
+fn run_worker(
+    args: &DemoArgs,
+    bin_dir: &Path,
+    store: &Path,
+    w: &Worker,
+    progress: &Progress,
+) -> Result<PathBuf> {
     std::fs::create_dir_all(&w.dir)?;
     let domain = w.domain_id.to_string();
     let me = std::env::current_exe().context("locating this program")?;
@@ -368,6 +405,9 @@ fn run_worker(args: &DemoArgs, bin_dir: &Path, w: &Worker, progress: &Progress) 
         .arg(&args.params_dir)
         .arg("--domain-id")
         .arg(&domain);
+    launch
+        .arg("-p")
+        .arg(format!("memory_service:store_path:={}", store.display()));
     for rule in planner_rules(args) {
         launch.arg("-p").arg(rule);
     }
@@ -558,6 +598,8 @@ mod tests {
             lockstep_timeout: 1.0,
             startup_timeout: 1.0,
             plot: false,
+            memory_store: "m".into(),
+            train_bags: vec!["t".into()],
         };
         assert_eq!(
             planner_rules(&args),

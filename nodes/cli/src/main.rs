@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod demo;
+mod memory_build;
 
 /// agent_driver: an LLM-agent motion planner as a ROS 2 node graph.
 #[derive(Parser)]
@@ -34,6 +35,18 @@ enum Command {
     /// The main job: start the graph, replay a scenario bag in lockstep, record the plans
     /// and print the metric table next to the baselines.
     Demo(demo::DemoArgs),
+    /// The experience memory: `memory build --bags BAG... --out STORE`.
+    Memory {
+        #[command(subcommand)]
+        command: MemoryCommand,
+    },
+}
+
+/// `agent_driver memory ...`.
+#[derive(Subcommand)]
+enum MemoryCommand {
+    /// Build an experience store (SQLite) from training scenario bags.
+    Build(memory_build::MemoryBuildArgs),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +57,9 @@ fn main() -> ExitCode {
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Memory {
+            command: MemoryCommand::Build(args),
+        } => memory_build::run(&args).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
