@@ -9,7 +9,7 @@
 
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use agent_driver_interfaces::agent_driver_msgs::srv::{
     AddExperience, AddExperienceResponse, QueryMemory,
@@ -180,10 +180,14 @@ async fn main() -> anyhow::Result<()> {
         .schema(schema())
         .build()
         .context("cannot start memory_service")?;
+    let load = Instant::now();
     let memory = Arc::new(build_memory(&node).context("memory_service cannot start")?);
+    let load_s = load.elapsed().as_secs_f64();
+    let records = memory.store().len();
     tracing::info!(
-        records = memory.store().len(),
+        records,
         store = %memory.store().path().display(),
+        load_s,
         "memory_service ready"
     );
 
@@ -221,8 +225,8 @@ async fn main() -> anyhow::Result<()> {
                 .await;
         })
     };
-    // Printed for scripts and tests that wait for readiness.
-    println!("memory_service ready");
+    // Printed for scripts and tests that wait for readiness (and for the start-up figure).
+    println!("memory_service ready ({records} records, loaded in {load_s:.3} s)");
     node.wait_for_shutdown().await;
     let _ = tokio::join!(queries, adds);
     Ok(())
