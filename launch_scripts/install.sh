@@ -10,7 +10,8 @@
 #   PREFIX/share/agent_driver/{package.xml,params/,launch/}
 #   PREFIX/setup.bash                                               (extends AMENT_PREFIX_PATH, PATH)
 # Default prefix: install/ in the repository. Executables are the [[bin]] targets of
-# the crates under nodes/ that carry a package.xml with build_type ament_cargo.
+# the crates under nodes/ that carry a package.xml with build_type ament_cargo, plus the
+# agent_driver command (nodes/cli).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 prefix="$root/install"
@@ -19,7 +20,7 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --prefix) prefix=$(mkdir -p "$2" && cd "$2" && pwd); shift 2 ;;
     --debug) profile=debug; shift ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
     *) echo "install.sh: unknown argument $1" >&2; exit 2 ;;
   esac
 done
@@ -29,6 +30,9 @@ pkg=agent_driver
 mapfile -t crates < <(for x in "$root"/nodes/*/package.xml; do
   grep -q '<build_type>ament_cargo</build_type>' "$x" && basename "$(dirname "$x")"; done)
 [ ${#crates[@]} -gt 0 ] || { echo "install.sh: no ament_cargo crates under nodes/" >&2; exit 1; }
+# and the agent_driver command, so that `agent_driver launch` finds the nodes beside it
+# (lib/agent_driver) and their params in share/agent_driver/params
+crates+=(cli)
 bins=$(cd "$root" && cargo metadata --no-deps --format-version 1 | python3 -c '
 import json, sys, os
 crates = set(sys.argv[1:])

@@ -105,3 +105,18 @@ def test_launch_file_and_params_are_installed_in_the_share_dir(prefix):
         assert (share / "params" / p.name).read_bytes() == p.read_bytes(), p.name
     assert sorted(x.name for x in (share / "params/commonsense").iterdir()) == \
         sorted(x.name for x in (REPO / "params/commonsense").iterdir())
+
+
+def test_installed_agent_driver_launch_finds_nodes_and_params_beside_it(prefix, tmp_path):
+    # no $AGENT_DRIVER_BIN_DIR and no ./params: the defaults of an ament install
+    exe = prefix / "lib/agent_driver/agent_driver"
+    env = {k: v for k, v in os.environ.items() if k != "AGENT_DRIVER_BIN_DIR"}
+    res = subprocess.run([str(exe), "launch", "--dry-run", "--skip", "planner", "-p", "use_sim_time:=true"],
+                         capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
+    assert res.returncode == 0, res.stderr
+    lines = dict(line.split(": ", 1) for line in res.stdout.splitlines())
+    assert list(lines) == ["memory_service", "tool_server", "detection_adapter", "prediction_adapter",
+                           "occupancy_adapter", "map_adapter"]
+    for node, cmd in lines.items():
+        assert cmd == (f"{prefix}/lib/agent_driver/{node} --ros-args --params-file "
+                       f"{prefix}/share/agent_driver/params/{node}.yaml -p use_sim_time:=true")
