@@ -207,9 +207,8 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         merged
     };
     eprintln!(
-        "demo: replay took {:.1} s ({:.1} keyframes/s)\n",
-        elapsed.as_secs_f64(),
-        total as f64 / elapsed.as_secs_f64().max(1e-9)
+        "demo: graph start-up and replay took {:.1} s\n",
+        elapsed.as_secs_f64()
     );
 
     let eval = agent_driver_eval::EvalArgs {
@@ -511,7 +510,8 @@ fn parse_keyframe_progress(line: &str) -> Option<usize> {
 struct Progress {
     done: Arc<AtomicUsize>,
     total: usize,
-    started: Instant,
+    /// When the first keyframe was done (the rate leaves out the graph's start-up).
+    first: Arc<Mutex<Option<Instant>>>,
     tty: bool,
     last_print: Arc<Mutex<Instant>>,
 }
@@ -521,7 +521,7 @@ impl Progress {
         Progress {
             done: Arc::new(AtomicUsize::new(0)),
             total,
-            started: Instant::now(),
+            first: Arc::new(Mutex::new(None)),
             tty: std::io::stderr().is_terminal(),
             last_print: Arc::new(Mutex::new(Instant::now() - Duration::from_secs(10))),
         }
@@ -532,6 +532,10 @@ impl Progress {
             return;
         }
         let done = (self.done.fetch_add(n, Ordering::SeqCst) + n).min(self.total);
+        self.first
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get_or_insert_with(Instant::now);
         let mut last = self.last_print.lock().unwrap_or_else(|e| e.into_inner());
         // a terminal gets a live bar; a log gets a line every few seconds
         let every = if self.tty {
@@ -550,7 +554,10 @@ impl Progress {
         let width = 30;
         let filled = (done * width).checked_div(self.total).unwrap_or(width);
         let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
-        let rate = done as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        let since = *self.first.lock().unwrap_or_else(|e| e.into_inner());
+        let rate = since.map_or(0.0, |t| {
+            done.saturating_sub(1) as f64 / t.elapsed().as_secs_f64().max(1e-9)
+        });
         let end = if self.tty { "\r" } else { "\n" };
         eprint!("[{bar}] {done}/{} keyframes, {rate:.1}/s{end}", self.total);
     }
