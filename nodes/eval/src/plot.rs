@@ -20,9 +20,7 @@ use agent_driver_interfaces::agent_driver_msgs::msg::BevMap;
 use agent_driver_interfaces::autoware_perception_msgs::msg::{
     DetectedObjects, ObjectClassification, PredictedObjects,
 };
-use tiny_skia::{
-    Color, FillRule, Paint, PathBuilder, Pixmap, PixmapPaint, Rect, Stroke, StrokeDash, Transform,
-};
+use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Stroke, StrokeDash, Transform};
 
 use crate::geometry::{Occupancy, Waypoints, EGO_FORWARD_SHIFT, EGO_LENGTH, EGO_WIDTH, STEPS};
 use crate::metric::{FrameResult, FrameStatus, RunKind};
@@ -216,13 +214,11 @@ pub fn plot_scenes(
                     .unwrap_or_default();
                 let panel = draw_panel(frame, result, &before, perception.get(&frame.stamp_ns))?;
                 let (c, rw) = ((n % COLUMNS) as u32, (n / COLUMNS) as u32);
-                image.draw_pixmap(
-                    (GAP + c * (PANEL + GAP)) as i32,
-                    (GAP + rw * (PANEL + GAP)) as i32,
-                    panel.as_ref(),
-                    &PixmapPaint::default(),
-                    Transform::identity(),
-                    None,
+                copy_panel(
+                    &mut image,
+                    &panel,
+                    GAP + c * (PANEL + GAP),
+                    GAP + rw * (PANEL + GAP),
                 );
             }
             let file = out_dir.join(format!("{}.png", safe(token)));
@@ -233,6 +229,18 @@ pub fn plot_scenes(
         }
     }
     Ok(written)
+}
+
+/// Copies an opaque panel into the sheet (a plain row copy; the sheet always has room).
+fn copy_panel(image: &mut Pixmap, panel: &Pixmap, x: u32, y: u32) {
+    let iw = image.width() as usize;
+    let pw = panel.width() as usize;
+    let src = panel.data();
+    let dst = image.data_mut();
+    for row in 0..panel.height() as usize {
+        let d = ((y as usize + row) * iw + x as usize) * 4;
+        dst[d..d + pw * 4].copy_from_slice(&src[row * pw * 4..(row + 1) * pw * 4]);
+    }
 }
 
 /// base_link metres to panel pixels (forward up, left to the left).
@@ -250,13 +258,35 @@ fn paint(r: u8, g: u8, b: u8, a: u8) -> Paint<'static> {
     p
 }
 
-fn fill_cells(pm: &mut Pixmap, occ: &Occupancy, p: &Paint) {
+fn fill_cells(pm: &mut Pixmap, occ: &Occupancy, rgba: [u8; 4]) {
+    // Cells are blended straight into the pixels: thousands of tiny rectangles per panel
+    // would go through tiny-skia's pipeline one by one otherwise.
     let size = (occ.geometry.resolution as f32 * PX_PER_M).max(1.0);
     for (r, c) in occ.occupied_cells() {
         let (x, y) = occ.geometry.centre_of(r, c);
         let (u, v) = px(x, y);
-        if let Some(rect) = Rect::from_xywh(u - size / 2.0, v - size / 2.0, size, size) {
-            pm.fill_rect(rect, p, Transform::identity(), None);
+        blend_rect(pm, u - size / 2.0, v - size / 2.0, size, rgba);
+    }
+}
+
+/// Source-over blend of a square of colour `rgba` (not premultiplied) into the pixmap.
+fn blend_rect(pm: &mut Pixmap, x: f32, y: f32, size: f32, rgba: [u8; 4]) {
+    let (w, h) = (pm.width() as i64, pm.height() as i64);
+    let (x0, y0) = ((x.round() as i64).max(0), (y.round() as i64).max(0));
+    let (x1, y1) = (
+        ((x + size).round() as i64).min(w),
+        ((y + size).round() as i64).min(h),
+    );
+    let a = u32::from(rgba[3]);
+    let src = [0, 1, 2].map(|i| u32::from(rgba[i]) * a / 255);
+    let data = pm.data_mut();
+    for row in y0..y1 {
+        for col in x0..x1 {
+            let i = ((row * w + col) * 4) as usize;
+            for k in 0..3 {
+                data[i + k] = (src[k] + u32::from(data[i + k]) * (255 - a) / 255) as u8;
+            }
+            data[i + 3] = (a + u32::from(data[i + 3]) * (255 - a) / 255) as u8;
         }
     }
 }
@@ -374,20 +404,20 @@ fn draw_panel(
     pm.fill(Color::from_rgba8(248, 248, 248, 255));
     if let Some(p) = perception {
         for (name, layer_paint) in [
-            ("drivable", paint(222, 222, 222, 255)),
-            ("ped_crossing", paint(250, 230, 150, 255)),
-            ("lane_divider", paint(150, 150, 150, 255)),
-            ("boundary", paint(70, 70, 70, 255)),
+            ("drivable", [222, 222, 222, 255]),
+            ("ped_crossing", [250, 230, 150, 255]),
+            ("lane_divider", [150, 150, 150, 255]),
+            ("boundary", [70, 70, 70, 255]),
         ] {
             for (_, occ) in p.map.iter().filter(|(n, _)| n == name) {
-                fill_cells(&mut pm, occ, &layer_paint);
+                fill_cells(&mut pm, occ, layer_paint);
             }
         }
     }
     for t in 0..STEPS {
         let a = (150 - 18 * t) as u8;
-        fill_cells(&mut pm, &frame.gt.vehicles[t], &paint(255, 140, 0, a));
-        fill_cells(&mut pm, &frame.gt.pedestrians[t], &paint(220, 0, 180, a));
+        fill_cells(&mut pm, &frame.gt.vehicles[t], [255, 140, 0, a]);
+        fill_cells(&mut pm, &frame.gt.pedestrians[t], [220, 0, 180, a]);
     }
     if let Some(p) = perception {
         for &(x, y, yaw, l, w, ped) in &p.boxes {
