@@ -11,6 +11,7 @@ use agent_driver_interfaces::agent_driver_msgs::msg::PlanResult;
 use agent_driver_interfaces::rosgraph_msgs::msg::Clock;
 use agent_driver_runtime::node::time_from_nanos;
 use agent_driver_runtime::{qos, RosNode, RosPublisher, RosSubscription};
+use tokio::sync::{mpsc, Mutex};
 
 use crate::raw::{RawEndpoints, RawPublisher};
 use crate::schedule::{self, Keyframe, PlayMessage, Selection, Stamp};
@@ -200,7 +201,10 @@ pub async fn play(node: &RosNode, opts: &PlayerOptions) -> Result<Summary, PlayE
         None
     };
     let plans = if opts.lockstep {
-        Some(node.subscription::<PlanResult>(&opts.plan_topic, qos::frame_data(100))?)
+        Some(PlanStamps::start(node.subscription::<PlanResult>(
+            &opts.plan_topic,
+            qos::frame_data(100),
+        )?))
     } else {
         None
     };
@@ -249,7 +253,7 @@ async fn wait_for_peers(
     node: &RosNode,
     opts: &PlayerOptions,
     topics: &[Topic],
-    plans: Option<&RosSubscription<PlanResult>>,
+    plans: Option<&PlanStamps>,
 ) -> Vec<String> {
     let wanted: Vec<&Topic> = topics
         .iter()
@@ -269,7 +273,7 @@ async fn wait_for_peers(
             .collect();
         if let Some(p) = plans {
             if p.publisher_count() == 0 {
-                missing.push(format!("{} (PlanResult publisher)", p.topic()));
+                missing.push(format!("{} (PlanResult publisher)", p.topic));
             }
         }
         if missing.is_empty() || tokio::time::Instant::now() >= deadline {
@@ -301,7 +305,7 @@ struct Run<'a> {
     opts: &'a PlayerOptions,
     topics: &'a [Topic],
     clock: Option<&'a RosPublisher<Clock>>,
-    plans: Option<&'a RosSubscription<PlanResult>>,
+    plans: Option<&'a PlanStamps>,
     seen: HashSet<Stamp>,
     summary: Summary,
     last_progress: Instant,
@@ -399,6 +403,7 @@ impl Run<'_> {
         let Some(plans) = self.plans else {
             return false;
         };
+        let mut rx = plans.rx.lock().await;
         self.summary.lockstep_waits += 1;
         let deadline = tokio::time::Instant::now() + self.opts.lockstep_timeout;
         let mut clock_tick = tokio::time::interval(Duration::from_millis(500));
@@ -416,8 +421,11 @@ impl Run<'_> {
                     println!("bag_player: lockstep timeout for stamp {stamp}");
                     return false;
                 }
-                (plan, _) = plans.recv() => {
-                    let s = Stamp { sec: plan.header.stamp.sec, nanosec: plan.header.stamp.nanosec };
+                got = rx.recv() => {
+                    let Some(s) = got else {
+                        tracing::error!("lockstep: the PlanResult reader stopped");
+                        return false;
+                    };
                     if s != stamp {
                         tracing::debug!("lockstep: PlanResult for {s} while waiting for {stamp}");
                     }
@@ -442,5 +450,50 @@ impl Run<'_> {
             s.lockstep_matched,
             s.lockstep_timeouts
         );
+    }
+}
+
+/// The stamps of arriving PlanResults. A task takes them from the reader all the time,
+/// so none waits unread in DDS between two lockstep waits.
+struct PlanStamps {
+    topic: String,
+    sub: std::sync::Arc<RosSubscription<PlanResult>>,
+    rx: Mutex<mpsc::UnboundedReceiver<Stamp>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl PlanStamps {
+    fn start(sub: RosSubscription<PlanResult>) -> Self {
+        let sub = std::sync::Arc::new(sub);
+        let (tx, rx) = mpsc::unbounded_channel();
+        let reader = sub.clone();
+        let task = tokio::spawn(async move {
+            loop {
+                let (plan, _) = reader.recv().await;
+                let s = Stamp {
+                    sec: plan.header.stamp.sec,
+                    nanosec: plan.header.stamp.nanosec,
+                };
+                if tx.send(s).is_err() {
+                    break;
+                }
+            }
+        });
+        PlanStamps {
+            topic: sub.topic().to_string(),
+            sub,
+            rx: Mutex::new(rx),
+            task,
+        }
+    }
+
+    fn publisher_count(&self) -> usize {
+        self.sub.publisher_count()
+    }
+}
+
+impl Drop for PlanStamps {
+    fn drop(&mut self) {
+        self.task.abort();
     }
 }

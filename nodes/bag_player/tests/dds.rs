@@ -430,3 +430,57 @@ async fn damaged_bags_play_what_is_readable_and_exit_nonzero() {
     assert_eq!(status.code(), Some(1), "{out}");
     assert!(out.contains("no such bag"), "{out}");
 }
+
+#[tokio::test]
+#[ignore = "starts DDS participants; run inside netns-run"]
+async fn ros_args_remap_params_and_loops() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("b");
+    write_bag(&bag, 4, 512 * 1024);
+    let domain = 76;
+    let (args, _) = RosArgs::parse(["peer"]).unwrap();
+    let node = RosNode::builder("remap_peer")
+        .args(args)
+        .env(env_for(domain))
+        .handle_signals(false)
+        .build()
+        .unwrap();
+    let scenes = node
+        .subscription::<SceneFrame>("/remapped/scene", qos::frame_data(100))
+        .unwrap();
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let sink = got.clone();
+    tokio::spawn(async move {
+        loop {
+            let (s, _) = scenes.recv().await;
+            sink.lock().unwrap().push(s.frame_index);
+        }
+    });
+    // The remap moves the scene topic; start_offset (a parameter) skips the first two
+    // keyframes (1.0 s); --loops 2 plays the rest twice; the odometry topic is filtered out.
+    let player = start_player(
+        &[
+            bag.to_str().unwrap(),
+            "--rate",
+            "10",
+            "--loops",
+            "2",
+            "--exclude",
+            ODOM,
+            "--wait-for-subscribers",
+            "30",
+            "--ros-args",
+            "-r",
+            "/agent_driver/scene:=/remapped/scene",
+            "-p",
+            "start_offset:=1.0",
+        ],
+        domain,
+    );
+    let (status, out) = player.finish(120).await;
+    assert!(status.success(), "{out}");
+    assert_eq!(field(&out, "loops"), 2);
+    assert_eq!(field(&out, "messages"), 6);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(*got.lock().unwrap(), [2, 3, 4, 2, 3, 4]);
+}
