@@ -43,7 +43,7 @@ BX, DX, N = -49.75, 0.5, 200
 def typestore():
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
-    for name in ('OccupancyForecast', 'SceneFrame'):
+    for name in ('OccupancyForecast', 'SceneFrame', 'StageLatency', 'PlanResult'):
         types.update(get_types_from_msg((OURS / f'{name}.msg').read_text(),
                                         f'agent_driver_msgs/msg/{name}'))
     store.register(types)
@@ -326,3 +326,63 @@ def test_constant_velocity_matches_numpy_on_bags_val(tmp_path: Path):
     if not (bag / 'metadata.yaml').is_file():
         pytest.skip('bags/val has not been generated')
     check(bag, tmp_path)
+
+
+def write_plan_bag(path: Path, plans: dict[int, np.ndarray]) -> None:
+    """PlanResults written by rosbags: `waypoints` in base_link, stamp = keyframe stamp."""
+    store = typestore()
+    T = store.types
+    Time, Header = T['builtin_interfaces/msg/Time'], T['std_msgs/msg/Header']
+    Point, PlanResult = T['geometry_msgs/msg/Point'], T['agent_driver_msgs/msg/PlanResult']
+    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/agent_driver/plan', PlanResult.__msgtype__, typestore=store)
+        for t, wp in sorted(plans.items()):
+            pts = [Point(x=float(p[0]), y=float(p[1]), z=0.0) for p in wp]
+            msg = PlanResult(
+                header=Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id='base_link'),
+                waypoints=pts, text_frame_waypoints=[], waypoints_before_reflection=pts,
+                driving_plan='move_forward with a constant speed', source='llm', reason='',
+                collision_before_reflection=False, collision_after_reflection=False,
+                latencies=[], llm_calls=1, prompt_tokens=0, completion_tokens=0,
+                invalid_outputs=0)
+            w.write(conn, t, bytes(store.serialize_cdr(msg, conn.msgtype)))
+
+
+def test_a_planner_run_from_a_rosbags_plan_bag(tmp_path: Path):
+    """A planner row (plans = GT plus noise, one keyframe left out) against numpy, and the
+    missing-plan rule through the command's exit status."""
+    bag = tmp_path / 'synthetic'
+    write_synthetic(bag, seed=5)
+    frames = read_scenario(bag)
+    rng = np.random.default_rng(11)
+    plans = {f['stamp']: f['future'] + rng.normal(0, 1.0, (6, 2)) for f in frames}
+    left_out = frames[4]['stamp']
+    del plans[left_out]
+    plan_bag = tmp_path / 'plans'
+    write_plan_bag(plan_bag, plans)
+    exe = str(agent_driver_binary())
+    cmd = [exe, 'eval', '--scenario', str(bag), f'agent={plan_bag}']
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 1
+    assert '1 of 28 keyframes have no usable plan' in proc.stderr
+    out = tmp_path / 'r.json'
+    proc = subprocess.run(cmd + ['--allow-missing', '--json', str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    run = json.loads(out.read_text())['runs'][0]
+    assert run['name'] == 'agent' and run['kind'] == 'planner'
+    assert run['metrics']['missing'] == 1
+    status = {f['stamp_ns']: f['status'] for f in run['frames']}
+    assert status[left_out] == 'missing'
+    assert sum(s == 'planned' for s in status.values()) == 27
+    # numpy: the left-out keyframe is scored as constant velocity
+    plans[left_out] = cv_plan(frames[4]['v'])
+    ref = reference_metrics(frames, plans)
+    for conv in ('stp3', 'uniad'):
+        np.testing.assert_allclose(run['metrics'][conv]['l2'], ref[conv]['l2'], atol=1e-9)
+        np.testing.assert_allclose(run['metrics'][conv]['collision_percent'], ref[conv]['col'],
+                                   atol=1e-9)
+    for f in run['frames']:
+        r = ref['per_frame'][f['stamp_ns']]
+        assert f['stp3']['plan'] == r['stp3_plan'].tolist()
+        assert f['uniad']['plan'] == r['uniad_plan'].tolist()
