@@ -55,7 +55,7 @@ step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debi
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
 # DDS tests (runtime; memory_service SIGKILL durability) are #[ignore]d so a plain
 # `cargo test` never starts DDS
-dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -p agent_driver_memory_service -p agent_driver_launcher -p agent_driver_bag_player -p agent_driver_bag_recorder -q -- --ignored; }
+dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -p agent_driver_memory_service -p agent_driver_launcher -p agent_driver_bag_player -p agent_driver_bag_recorder -p agent_driver_planner -q -- --ignored; }
 step "cargo test (DDS, in netns)" dds_tests
 interop() {
   need_netns || return 1

@@ -1,3 +1,504 @@
-//! `planner` executable (wiring comes next).
+//! `planner` executable: assembles keyframes from odometry, mission goal and the world
+//! topics, runs the chain of `agent_driver_planner` with the tool server and the memory
+//! service over DDS (in-process fallbacks when they fail), and publishes one trajectory,
+//! path, plan result and reasoning trace per keyframe. Parameters: `docs/planner.md`,
+//! `params/planner.yaml`.
 
-fn main() {}
+mod dds;
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use agent_driver_interfaces::agent_driver_msgs::msg::{
+    MissionGoal, PlanResult, ReasoningTrace, SceneFrame, WorldDetections, WorldMap, WorldOccupancy,
+    WorldPredictions,
+};
+use agent_driver_interfaces::agent_driver_msgs::srv::{CallTool, ListTools, QueryMemory};
+use agent_driver_interfaces::autoware_planning_msgs::msg::Trajectory;
+use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
+use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
+use agent_driver_interfaces::RosMessage;
+use agent_driver_planner::access::{BuiltinRules, LocalTools};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, FrameInputs, Reasoner, Services, StageDeadlines, StageSwitches,
+};
+use agent_driver_planner::ego::{EgoState, EgoTracker, Goal, OdomSample};
+use agent_driver_planner::embedded::EmbeddedParams;
+use agent_driver_planner::motion::MotionLimits;
+use agent_driver_planner::output;
+use agent_driver_planner::reflect::ReflectionParams;
+use agent_driver_planner::sync::{stamp_ns, Assembler, Keyframe, Part};
+use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
+use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_tools::frame::Vec2;
+use agent_driver_tools::textframe::TextFrame;
+use agent_driver_tools::{ToolParams, ToolRegistry};
+use anyhow::Context as _;
+
+fn schema() -> ParamSchema {
+    let b = |name: &str, doc: &str| ParamSpec::new(name, true).description(doc);
+    let ms = |name: &str, v: i64, doc: &str| {
+        ParamSpec::new(name, v)
+            .range_i64(0, 600_000)
+            .description(doc)
+    };
+    ParamSchema::new()
+        .param(
+            ParamSpec::new("reasoner", "embedded")
+                .one_of(&["embedded", "openai"])
+                .description("who answers the reasoning stages"),
+        )
+        .param(
+            ParamSpec::new("text_frame", "paper")
+                .one_of(&["paper", "rep103"])
+                .description("text-layer convention; must match the tool_server's"),
+        )
+        .param(ms(
+            "sync.wait_ms",
+            300,
+            "wait after a keyframe's first part for the rest",
+        ))
+        .param(ParamSpec::new("sync.max_pending", 16_i64).range_i64(1, 1000))
+        .param(
+            ParamSpec::new("queue.policy", "queue")
+                .one_of(&["queue", "skip"])
+                .description(
+                    "frames arriving while one is planned: bounded queue (oldest dropped) or skip",
+                ),
+        )
+        .param(ParamSpec::new("queue.size", 4_i64).range_i64(1, 1000))
+        .param(ms("deadlines.tools_ms", 1500, "all tool calls of a frame"))
+        .param(ms("deadlines.memory_ms", 1000, "the memory query"))
+        .param(ms(
+            "deadlines.reasoning_ms",
+            20_000,
+            "chain of thought and task plan",
+        ))
+        .param(ms("deadlines.motion_ms", 20_000, "the motion plan"))
+        .param(ms(
+            "services.call_timeout_ms",
+            500,
+            "one CallTool / ListTools call",
+        ))
+        .param(ms(
+            "services.memory_timeout_ms",
+            800,
+            "one QueryMemory call",
+        ))
+        .param(ms(
+            "services.retry_after_ms",
+            2000,
+            "a failed service is skipped this long",
+        ))
+        .param(b("stages.tool_library", "tool use"))
+        .param(b("stages.commonsense", "commonsense memory"))
+        .param(b("stages.experience", "experience memory"))
+        .param(b(
+            "stages.chain_of_thought",
+            "notable objects and their effects",
+        ))
+        .param(b("stages.task_plan", "the driving plan"))
+        .param(b(
+            "stages.self_reflection",
+            "collision check and optimisation",
+        ))
+        .param(ParamSpec::new("memory.top_k", 3_i64).range_i64(0, 32))
+        .param(ParamSpec::new("memory.rerank", false))
+        .param(ParamSpec::new("fallback.stop_decel", 2.0).range_f64(0.5, 10.0))
+        .param(ParamSpec::new("limits.max_speed", 40.0).range_f64(1.0, 100.0))
+        .param(ParamSpec::new("limits.max_accel", 12.0).range_f64(0.5, 50.0))
+        .param(ParamSpec::new("limits.max_lateral_jump", 2.5).range_f64(0.1, 20.0))
+        .param(ParamSpec::new("embedded.experience_weight", 0.5).range_f64(0.0, 1.0))
+        .param(ParamSpec::new("embedded.headway", 1.2).range_f64(0.1, 5.0))
+        .param(ParamSpec::new("embedded.min_gap", 2.0).range_f64(0.0, 20.0))
+}
+
+fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
+    let ms = |n: &str| -> anyhow::Result<Duration> {
+        Ok(Duration::from_millis(node.param::<i64>(n)? as u64))
+    };
+    let frame: String = node.param("text_frame")?;
+    Ok(ChainConfig {
+        switches: StageSwitches {
+            tools: node.param("stages.tool_library")?,
+            commonsense: node.param("stages.commonsense")?,
+            experience: node.param("stages.experience")?,
+            chain_of_thought: node.param("stages.chain_of_thought")?,
+            task_plan: node.param("stages.task_plan")?,
+            reflection: node.param("stages.self_reflection")?,
+        },
+        deadlines: StageDeadlines {
+            tools: ms("deadlines.tools_ms")?,
+            memory: ms("deadlines.memory_ms")?,
+            reasoning: ms("deadlines.reasoning_ms")?,
+            motion: ms("deadlines.motion_ms")?,
+        },
+        text_frame: TextFrame::parse(&frame).unwrap_or_default(),
+        limits: MotionLimits {
+            max_speed: node.param("limits.max_speed")?,
+            max_accel: node.param("limits.max_accel")?,
+            max_lateral_jump: node.param("limits.max_lateral_jump")?,
+            ..MotionLimits::default()
+        },
+        embedded: EmbeddedParams {
+            experience_weight: node.param("embedded.experience_weight")?,
+            idm_headway: node.param("embedded.headway")?,
+            idm_min_gap: node.param("embedded.min_gap")?,
+            ..EmbeddedParams::default()
+        },
+        reflection: ReflectionParams::default(),
+        top_k: node.param::<i64>("memory.top_k")? as u32,
+        rerank: node.param("memory.rerank")?,
+        stop_decel: node.param("fallback.stop_decel")?,
+    })
+}
+
+/// Keyframes waiting for the worker.
+struct Queue {
+    frames: Mutex<VecDeque<Keyframe>>,
+    wake: tokio::sync::Notify,
+    busy: AtomicBool,
+    skip: bool,
+    size: usize,
+    dropped: Counter,
+    skipped: Counter,
+}
+
+impl Queue {
+    fn push(&self, k: Keyframe) {
+        let mut q = self.frames.lock().unwrap_or_else(|p| p.into_inner());
+        if self.skip && (self.busy.load(Ordering::SeqCst) || !q.is_empty()) {
+            self.skipped.inc();
+            tracing::warn!(
+                "keyframe {}.{:09} skipped: planner busy (queue.policy skip)",
+                k.stamp.sec,
+                k.stamp.nanosec
+            );
+            return;
+        }
+        while q.len() >= self.size {
+            if let Some(old) = q.pop_front() {
+                self.dropped.inc();
+                tracing::warn!(
+                    "keyframe {}.{:09} dropped: queue full ({} frames)",
+                    old.stamp.sec,
+                    old.stamp.nanosec,
+                    self.size
+                );
+            }
+        }
+        q.push_back(k);
+        drop(q);
+        self.wake.notify_one();
+    }
+
+    fn pop(&self) -> Option<Keyframe> {
+        self.frames
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .pop_front()
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Subscribes `topic` and hands every message to `f`.
+fn spawn_sub<T: RosMessage + Send + 'static>(
+    node: &RosNode,
+    topic: &str,
+    mut f: impl FnMut(T) + Send + 'static,
+) -> anyhow::Result<()> {
+    let sub = node.subscription::<T>(topic, qos::default())?;
+    let node = node.clone();
+    tokio::spawn(async move {
+        loop {
+            let msg = tokio::select! {
+                _ = node.wait_for_shutdown() => break,
+                (msg, _) = sub.recv() => msg,
+            };
+            f(msg);
+        }
+    });
+    Ok(())
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
+    logging::try_init(&ros_args);
+    let node = RosNode::builder("planner")
+        .args(ros_args)
+        .schema(schema())
+        .build()
+        .context("cannot start planner")?;
+    let cfg = config(&node).context("bad planner parameters")?;
+    let reasoner_param: String = node.param("reasoner")?;
+    let reasoner_note = (reasoner_param != "embedded").then(|| {
+        tracing::error!("reasoner '{reasoner_param}' is not available in this build; the embedded reasoner answers");
+        format!("reasoner '{reasoner_param}' not available in this build; embedded reasoner used")
+    });
+    let reasoner = Reasoner::Embedded;
+    let tool_params = ToolParams {
+        text_frame: cfg.text_frame,
+        ..ToolParams::default()
+    };
+    tool_params
+        .validate()
+        .map_err(anyhow::Error::msg)
+        .context("bad tool parameters")?;
+    let registry = ToolRegistry::new(tool_params);
+
+    let diagnostics = Diagnostics::new(&node, "planning")?;
+    let planned = diagnostics.counter("frames_planned");
+    let fallbacks = diagnostics.counter("fallback_plans");
+    let degraded = diagnostics.counter("frames_with_fallback_reason");
+    let late = diagnostics.counter("late_parts");
+    let partial = diagnostics.counter("partial_keyframes");
+    let queue = Arc::new(Queue {
+        frames: Mutex::new(VecDeque::new()),
+        wake: tokio::sync::Notify::new(),
+        busy: AtomicBool::new(false),
+        skip: node.param::<String>("queue.policy")? == "skip",
+        size: node.param::<i64>("queue.size")? as usize,
+        dropped: diagnostics.counter("dropped_queue_full"),
+        skipped: diagnostics.counter("skipped_busy"),
+    });
+
+    let tracker = Arc::new(Mutex::new(EgoTracker::new()));
+    let assembler = Arc::new(Mutex::new(Assembler::new(
+        Duration::from_millis(node.param::<i64>("sync.wait_ms")? as u64),
+        node.param::<i64>("sync.max_pending")? as usize,
+    )));
+    // every part: into the assembler; complete keyframes go to the queue at once
+    let insert = {
+        let assembler = assembler.clone();
+        let queue = queue.clone();
+        let late = late.clone();
+        let partial = partial.clone();
+        move |part: Part| {
+            let ready = {
+                let mut a = lock(&assembler);
+                if !a.insert(part, Instant::now()) {
+                    late.inc();
+                }
+                a.poll(Instant::now())
+            };
+            for k in ready {
+                if !k.missing.is_empty() {
+                    partial.inc();
+                }
+                queue.push(k);
+            }
+        }
+    };
+    {
+        let tracker = tracker.clone();
+        let insert = insert.clone();
+        spawn_sub::<Odometry>(&node, "/localization/kinematic_state", move |m| {
+            match OdomSample::from_msg(&m) {
+                Some(s) => lock(&tracker).observe(s),
+                None => tracing::warn!("odometry with non-finite values ignored for the history"),
+            }
+            insert(Part::Odometry(Box::new(m)));
+        })?;
+    }
+    {
+        let insert = insert.clone();
+        spawn_sub::<MissionGoal>(&node, "/planning/mission_goal", move |m| {
+            insert(Part::Goal(m))
+        })?;
+    }
+    {
+        let insert = insert.clone();
+        spawn_sub::<WorldDetections>(&node, "/agent_driver/world/detections", move |m| {
+            insert(Part::Detections(Box::new(m)))
+        })?;
+    }
+    {
+        let insert = insert.clone();
+        spawn_sub::<WorldPredictions>(&node, "/agent_driver/world/predictions", move |m| {
+            insert(Part::Predictions(Box::new(m)))
+        })?;
+    }
+    {
+        let insert = insert.clone();
+        spawn_sub::<WorldOccupancy>(&node, "/agent_driver/world/occupancy", move |m| {
+            insert(Part::Occupancy(Box::new(m)))
+        })?;
+    }
+    {
+        let insert = insert.clone();
+        spawn_sub::<WorldMap>(&node, "/agent_driver/world/map", move |m| {
+            insert(Part::Map(Box::new(m)))
+        })?;
+    }
+    {
+        let tracker = tracker.clone();
+        spawn_sub::<AccelWithCovarianceStamped>(&node, "/localization/acceleration", move |m| {
+            let l = &m.accel.accel.linear;
+            lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), Vec2::new(l.x, l.y));
+        })?;
+    }
+    {
+        let tracker = tracker.clone();
+        spawn_sub::<SceneFrame>(&node, "/agent_driver/scene", move |m| {
+            lock(&tracker).note_scene(stamp_ns(&m.header.stamp), &m.scene_token);
+        })?;
+    }
+    // timeouts of partial keyframes
+    {
+        let assembler = assembler.clone();
+        let queue = queue.clone();
+        let partial = partial.clone();
+        let node = node.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(10));
+            loop {
+                tokio::select! {
+                    _ = node.wait_for_shutdown() => break,
+                    _ = tick.tick() => {}
+                }
+                let ready = lock(&assembler).poll(Instant::now());
+                for k in ready {
+                    if !k.missing.is_empty() {
+                        partial.inc();
+                    }
+                    queue.push(k);
+                }
+            }
+        });
+    }
+
+    let traj_pub = node.publisher::<Trajectory>("/planning/trajectory", qos::default())?;
+    let path_pub = node.publisher::<Path>("/planning/path", qos::default())?;
+    let plan_pub = node.publisher::<PlanResult>("/agent_driver/plan", qos::default())?;
+    let trace_pub = node.publisher::<ReasoningTrace>("/agent_driver/trace", qos::default())?;
+    let ms = |n: &str| -> anyhow::Result<Duration> {
+        Ok(Duration::from_millis(node.param::<i64>(n)? as u64))
+    };
+    let retry = ms("services.retry_after_ms")?;
+    let tools = dds::DdsTools::new(
+        node.service_client::<CallTool>("/agent_driver/call_tool")?,
+        node.service_client::<ListTools>("/agent_driver/list_tools")?,
+        ms("services.call_timeout_ms")?,
+        retry,
+    );
+    let memory = dds::DdsMemory::new(
+        node.service_client::<QueryMemory>("/agent_driver/memory/query")?,
+        ms("services.memory_timeout_ms")?,
+        retry,
+    );
+    {
+        let planned = planned.clone();
+        let fallbacks = fallbacks.clone();
+        diagnostics.spawn_periodic(Duration::from_secs(1), move || {
+            let level = if fallbacks.get() > 0 {
+                Level::Warn
+            } else {
+                Level::Ok
+            };
+            (level, format!("{} frames planned", planned.get()))
+        });
+    }
+    tracing::info!("planner ready (reasoner {})", reasoner.name());
+
+    let mut last_goal = Goal::Forward;
+    loop {
+        let k = match queue.pop() {
+            Some(k) => k,
+            None => {
+                tokio::select! {
+                    _ = node.wait_for_shutdown() => break,
+                    _ = queue.wake.notified() => continue,
+                }
+            }
+        };
+        queue.busy.store(true, Ordering::SeqCst);
+        let goal = k.goal.and_then(Goal::from_command).unwrap_or(last_goal);
+        last_goal = goal;
+        let mut notes: Vec<String> = Vec::new();
+        if let Some(n) = &reasoner_note {
+            notes.push(n.clone());
+        }
+        for p in &k.problems {
+            notes.push(format!("input: {p}"));
+        }
+        let ego = lock(&tracker).ego_at(k.stamp_ns, goal);
+        let ego = match ego {
+            Some(e) => e,
+            None => {
+                notes.push("no odometry for this keyframe: planned from standstill".into());
+                EgoState::from_sample(
+                    &OdomSample {
+                        stamp_ns: k.stamp_ns,
+                        position: Vec2::default(),
+                        yaw: 0.0,
+                        velocity: Vec2::default(),
+                        yaw_rate: 0.0,
+                    },
+                    goal,
+                )
+            }
+        };
+        let local = LocalTools {
+            registry: &registry,
+            frame: &k.frame,
+        };
+        let services = Services {
+            tools: &tools,
+            tools_fallback: Some(&local),
+            memory: &memory,
+            memory_fallback: Some(&BuiltinRules),
+        };
+        let inputs = FrameInputs {
+            stamp: &k.stamp,
+            ego: &ego,
+            frame: &k.frame,
+            missing: &k.missing,
+        };
+        let mut out = plan_frame(&inputs, &services, &reasoner, &cfg).await;
+        if !out.reason.is_empty() {
+            notes.push(out.reason.clone());
+        }
+        out.reason = notes.join("; ");
+        planned.inc();
+        if out.source == agent_driver_planner::Source::Fallback {
+            fallbacks.inc();
+        }
+        if !out.reason.is_empty() {
+            degraded.inc();
+            tracing::warn!(
+                "keyframe {}.{:09}: {}",
+                k.stamp.sec,
+                k.stamp.nanosec,
+                out.reason
+            );
+        }
+        let speed = ego.speed();
+        let results = [
+            traj_pub
+                .publish(output::trajectory(&k.stamp, &out.waypoints, speed))
+                .await,
+            path_pub
+                .publish(output::path(&k.stamp, &out.waypoints))
+                .await,
+            trace_pub
+                .publish(output::reasoning_trace(&k.stamp, &out))
+                .await,
+            plan_pub
+                .publish(output::plan_result(&k.stamp, &out, cfg.text_frame))
+                .await,
+        ];
+        for r in results {
+            if let Err(e) = r {
+                tracing::warn!("{e}");
+            }
+        }
+        queue.busy.store(false, Ordering::SeqCst);
+    }
+    Ok(())
+}

@@ -1,0 +1,40 @@
+# planner parameters (docs/planner.md explains each one and the ablation switches).
+planner:
+  ros__parameters:
+    reasoner: embedded            # embedded (offline, deterministic) | openai (not in this build yet)
+    text_frame: paper             # paper (x right, y forward) | rep103; must match tool_server
+    sync:
+      wait_ms: 300                # after a keyframe's first part, wait at most this for the rest
+      max_pending: 16             # unreleased keyframes held at most
+    queue:
+      policy: queue               # queue: bounded, oldest dropped | skip: drop frames while busy
+      size: 4
+    deadlines:                    # per stage, milliseconds
+      tools_ms: 1500
+      memory_ms: 1000
+      reasoning_ms: 20000
+      motion_ms: 20000
+    services:
+      call_timeout_ms: 500        # one CallTool / ListTools call
+      memory_timeout_ms: 800      # one QueryMemory call
+      retry_after_ms: 2000        # a failed service is skipped this long (in-process fallback)
+    stages:                       # the paper's ablations: switch a stage off
+      tool_library: true
+      commonsense: true
+      experience: true
+      chain_of_thought: true
+      task_plan: true
+      self_reflection: true
+    memory:
+      top_k: 3
+      rerank: false               # ask memory_service to re-rank with its LLM
+    fallback:
+      stop_decel: 2.0             # m/s^2 of the last-resort comfortable stop
+    limits:                       # a motion plan beyond these is rejected
+      max_speed: 40.0
+      max_accel: 12.0
+      max_lateral_jump: 2.5
+    embedded:
+      experience_weight: 0.5      # weight of the retrieved path at score 1
+      headway: 1.2                # IDM time headway behind a leader, s
+      min_gap: 2.0                # IDM standstill gap, m
