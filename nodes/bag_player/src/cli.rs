@@ -23,14 +23,14 @@ use crate::schedule::Selection;
 pub struct PlayerArgs {
     /// Bag directory or .mcap file (or the `bag` parameter).
     pub bag: Option<PathBuf>,
-    /// Speed factor of the recorded timing (2.0 plays twice as fast).
+    /// Speed factor of the recorded timing (2.0 plays twice as fast) [default: 1].
     #[arg(long)]
     pub rate: Option<f64>,
     /// Publish one keyframe, then wait for the planner's PlanResult with that keyframe's
     /// odometry stamp (or the timeout) before the next.
     #[arg(long)]
     pub lockstep: bool,
-    /// Seconds to wait for each PlanResult in lockstep.
+    /// Seconds to wait for each PlanResult in lockstep [default: 60].
     #[arg(long, value_name = "SEC")]
     pub lockstep_timeout: Option<f64>,
     /// The topic whose header stamp a keyframe's PlanResult must carry.
@@ -49,7 +49,7 @@ pub struct PlayerArgs {
     /// Play the bag this many times.
     #[arg(long, value_name = "N", conflicts_with = "loop_forever")]
     pub loops: Option<u64>,
-    /// Start this many seconds after the bag's first message.
+    /// Start this many seconds after the bag's first message [default: 0].
     #[arg(long, value_name = "SEC")]
     pub start_offset: Option<f64>,
     /// Only these topics (repeat the flag or separate with commas).
@@ -59,7 +59,7 @@ pub struct PlayerArgs {
     #[arg(long, value_delimiter = ',', value_name = "TOPIC")]
     pub exclude: Vec<String>,
     /// Before the first keyframe, wait at most this many seconds for a subscriber on each
-    /// topic of --wait-for (and, in lockstep, for a PlanResult publisher).
+    /// topic of --wait-for (and, in lockstep, for a PlanResult publisher) [default: 10].
     #[arg(long, value_name = "SEC")]
     pub wait_for_subscribers: Option<f64>,
     /// Topics that need a subscriber before playing starts (default: every played topic).
