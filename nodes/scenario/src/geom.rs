@@ -173,8 +173,15 @@ impl Polyline {
     pub fn project_within(&self, q: V2, s_lo: f64, s_hi: f64) -> (f64, f64) {
         let mut best = (f64::INFINITY, 0.0, 0.0);
         let n = self.pts.len();
-        let i_lo = self.s.partition_point(|x| *x < s_lo).saturating_sub(1).min(n - 2);
-        let i_hi = self.s.partition_point(|x| *x <= s_hi).clamp(i_lo + 1, n - 1);
+        let i_lo = self
+            .s
+            .partition_point(|x| *x < s_lo)
+            .saturating_sub(1)
+            .min(n - 2);
+        let i_hi = self
+            .s
+            .partition_point(|x| *x <= s_hi)
+            .clamp(i_lo + 1, n - 1);
         for i in i_lo..i_hi {
             let a = self.pts[i];
             let d = self.pts[i + 1] - a;
@@ -280,9 +287,9 @@ impl OBox {
         let b = o.corners();
         for axis_yaw in [
             self.pose.yaw,
-            self.pose.yaw + 1.5707963267948966,
+            self.pose.yaw + std::f64::consts::FRAC_PI_2,
             o.pose.yaw,
-            o.pose.yaw + 1.5707963267948966,
+            o.pose.yaw + std::f64::consts::FRAC_PI_2,
         ] {
             let ax = V2::unit(axis_yaw);
             let (mut amin, mut amax) = (f64::INFINITY, f64::NEG_INFINITY);

@@ -9,8 +9,8 @@ use agent_driver_interfaces::autoware_perception_msgs::msg::{
 };
 use agent_driver_interfaces::builtin_interfaces::msg::{Duration, Time};
 use agent_driver_interfaces::geometry_msgs::msg::{
-    AccelWithCovarianceStamped, Point, Pose, PoseStamped, PoseWithCovariance, Quaternion, Twist,
-    TwistWithCovariance, Vector3,
+    Accel, AccelWithCovariance, AccelWithCovarianceStamped, Point, Pose, PoseStamped,
+    PoseWithCovariance, Quaternion, Twist, TwistWithCovariance, Vector3,
 };
 use agent_driver_interfaces::nav_msgs::msg::{MapMetaData, OccupancyGrid, Odometry, Path};
 use agent_driver_interfaces::std_msgs::msg::Header;
@@ -267,14 +267,20 @@ pub fn keyframe(input: KeyframeInput<'_>) -> Keyframe {
             covariance: diag6([0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-3]),
         },
     };
-    let mut accel = AccelWithCovarianceStamped::default();
-    accel.header = header(stamp, "base_link");
-    accel.accel.accel.linear = Vector3 {
-        x: ego_snap.a,
-        y: ego_snap.v * yaw_rate,
-        z: 0.0,
+    let accel = AccelWithCovarianceStamped {
+        header: header(stamp, "base_link"),
+        accel: AccelWithCovariance {
+            accel: Accel {
+                linear: Vector3 {
+                    x: ego_snap.a,
+                    y: ego_snap.v * yaw_rate,
+                    z: 0.0,
+                },
+                angular: Vector3::default(),
+            },
+            covariance: diag6([0.04, 0.04, 0.04, 1e-3, 1e-3, 1e-3]),
+        },
     };
-    accel.accel.covariance = diag6([0.04, 0.04, 0.04, 1e-3, 1e-3, 1e-3]);
 
     // ground-truth future
     let mut gt_future = Path {
@@ -648,5 +654,7 @@ fn predict_modes(
     for (m, c) in out.iter_mut().zip(base) {
         m.0 = ((c / sum) * 1000.0).round() / 1000.0;
     }
+    // most likely mode first, as predictors publish them
+    out.sort_by(|a, b| b.0.total_cmp(&a.0));
     out
 }

@@ -469,8 +469,9 @@ pub fn build(family: Family, rng: &mut Rng, duration: f64) -> Scene {
             let left = b.rng.chance(0.5);
             let sign = if left { 1.0 } else { -1.0 };
             let angle = b.rng.range(1.0, 1.7);
-            let a = Polyline::line(v2(-60.0, 0.0), v2(60.0 + 10.0, 0.0), 2.0);
-            let c = v2(70.0, sign * r);
+            // the bend starts 20..30 m ahead of the ego
+            let a = Polyline::line(v2(-60.0, 0.0), v2(20.0, 0.0), 2.0);
+            let c = v2(20.0, sign * r);
             let a0 = -sign * FRAC_PI_2;
             let bend = arc(c, r, a0, a0 + sign * angle, 2.0);
             let end_yaw = sign * angle;
@@ -481,18 +482,16 @@ pub fn build(family: Family, rng: &mut Rng, duration: f64) -> Scene {
             let n_back = 1 + b.rng.index(2);
             let (fwd, back) = b.map.add_road(&reference, n_fwd, n_back);
             let ego_path = fwd[n_fwd - 1].clone();
-            let s_ego = 60.0 - b.rng.range(0.0, 20.0);
+            let s_ego = 60.0 - b.rng.range(0.0, 10.0);
             b.ego(&ego_path, s_ego, v_ego);
-            // a cyclist near the right edge of the ego lane
-            let mut m = lane_motion(
-                &ego_path,
-                60.0 + b.rng.range(15.0, 35.0),
-                -0.9,
-                4.0,
-                b.rng.range(4.0, 5.5),
-            );
-            m.s0 = 2.0;
-            b.add(Kind::Cyclist, m);
+            // sometimes a cyclist near the right edge of the ego lane, in the bend
+            if b.rng.chance(0.6) {
+                let sc = 60.0 + b.rng.range(25.0, 45.0);
+                let vc = b.rng.range(4.0, 5.5);
+                let mut m = lane_motion(&ego_path, sc, -0.9, vc, vc);
+                m.s0 = 2.0;
+                b.add(Kind::Cyclist, m);
+            }
             if n_fwd == 2 {
                 let o = fwd[0].clone();
                 b.stream(&o, 0.0, 60.0 + reach * 0.5, v_ego, |s| {

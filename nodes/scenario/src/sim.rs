@@ -198,7 +198,7 @@ impl Agent {
                     Some((tc, dn)) if tc <= t + tau => dn,
                     _ => m.d_target,
                 };
-                let dd = (target - m.d).clamp(-1.0 * tau, 1.0 * tau);
+                let dd = (target - m.d).clamp(-tau, tau);
                 let pose = m.path.pose_at(m.s + m.v * tau, m.d + dd);
                 (pose.p, V2::unit(pose.yaw) * m.v)
             }

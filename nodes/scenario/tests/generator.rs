@@ -4,7 +4,9 @@
 use std::path::{Path as FsPath, PathBuf};
 
 use agent_driver_bag::BagReader;
-use agent_driver_interfaces::agent_driver_msgs::msg::{BevMap, MissionGoal, OccupancyForecast, SceneFrame};
+use agent_driver_interfaces::agent_driver_msgs::msg::{
+    BevMap, MissionGoal, OccupancyForecast, SceneFrame,
+};
 use agent_driver_interfaces::nav_msgs::msg::{OccupancyGrid, Odometry, Path};
 use agent_driver_scenario::{generate, GenerateArgs};
 use clap::Parser;
@@ -30,9 +32,14 @@ fn load(bag: &FsPath) -> Vec<Frame> {
     let reader = BagReader::open_strict(bag).expect("bag opens without damage");
     let mut frames: Vec<Frame> = Vec::new();
     let mut cur: Option<(u64, Vec<String>, Vec<agent_driver_bag::BagMessage>)> = None;
-    let flush = |c: (u64, Vec<String>, Vec<agent_driver_bag::BagMessage>), frames: &mut Vec<Frame>| {
+    let flush = |c: (u64, Vec<String>, Vec<agent_driver_bag::BagMessage>),
+                 frames: &mut Vec<Frame>| {
         let (stamp, topics, msgs) = c;
-        let get = |t: &str| msgs.iter().find(|m| &*m.topic == t).unwrap_or_else(|| panic!("{t} missing at {stamp}"));
+        let get = |t: &str| {
+            msgs.iter()
+                .find(|m| &*m.topic == t)
+                .unwrap_or_else(|| panic!("{t} missing at {stamp}"))
+        };
         frames.push(Frame {
             stamp,
             topics,
@@ -143,11 +150,22 @@ fn expert_never_collides_and_stays_on_the_drivable_area() {
                 let ly = -dx * yaw.sin() + dy * yaw.cos();
                 lx.abs() <= 4.084 / 2.0 && ly.abs() <= 1.85 / 2.0
             };
-            assert!(!any_occupied(&f.gt_veh.frames[j], inside), "keyframe {i} step {j}: ego box on a vehicle");
-            assert!(!any_occupied(&f.gt_ped.frames[j], inside), "keyframe {i} step {j}: ego box on a pedestrian");
+            assert!(
+                !any_occupied(&f.gt_veh.frames[j], inside),
+                "keyframe {i} step {j}: ego box on a vehicle"
+            );
+            assert!(
+                !any_occupied(&f.gt_ped.frames[j], inside),
+                "keyframe {i} step {j}: ego box on a pedestrian"
+            );
         }
         // now: every cell under the ego box is drivable
-        let drivable = f.bev.layers.iter().find(|l| l.name == "drivable").expect("drivable layer");
+        let drivable = f
+            .bev
+            .layers
+            .iter()
+            .find(|l| l.name == "drivable")
+            .expect("drivable layer");
         let g = &drivable.grid;
         let res = f64::from(g.info.resolution);
         for r in 0..g.info.height as usize {
@@ -155,7 +173,11 @@ fn expert_never_collides_and_stays_on_the_drivable_area() {
                 let x = g.info.origin.position.x + (c as f64 + 0.5) * res;
                 let y = g.info.origin.position.y + (r as f64 + 0.5) * res;
                 if x.abs() <= 2.0 && y.abs() <= 0.9 {
-                    assert_eq!(g.data[r * g.info.width as usize + c], 100, "keyframe {i}: ego off the road at ({x}, {y})");
+                    assert_eq!(
+                        g.data[r * g.info.width as usize + c],
+                        100,
+                        "keyframe {i}: ego off the road at ({x}, {y})"
+                    );
                 }
             }
         }
@@ -170,7 +192,9 @@ fn ground_truth_future_matches_later_odometry_and_mission_goal() {
         let o = &f.odom.pose.pose;
         let yaw0 = yaw_of(&o.orientation);
         for j in 1..=6 {
-            let Some(later) = frames.get(i + j) else { break };
+            let Some(later) = frames.get(i + j) else {
+                break;
+            };
             if later.scene.scene_token != f.scene.scene_token {
                 break;
             }
@@ -179,7 +203,10 @@ fn ground_truth_future_matches_later_odometry_and_mission_goal() {
             let lx = dx * yaw0.cos() + dy * yaw0.sin();
             let ly = -dx * yaw0.sin() + dy * yaw0.cos();
             let g = &f.future.poses[j - 1];
-            assert!((g.pose.position.x - lx).abs() < 1e-6 && (g.pose.position.y - ly).abs() < 1e-6, "keyframe {i} step {j}");
+            assert!(
+                (g.pose.position.x - lx).abs() < 1e-6 && (g.pose.position.y - ly).abs() < 1e-6,
+                "keyframe {i} step {j}"
+            );
             let dyaw = yaw_of(&p.orientation) - yaw0;
             let gyaw = yaw_of(&g.pose.orientation);
             assert!((dyaw - gyaw).sin().abs() < 1e-6);
@@ -197,7 +224,10 @@ fn ground_truth_future_matches_later_odometry_and_mission_goal() {
         assert_eq!(f.goal.command, want, "keyframe {i}");
     }
     assert!(checked > 500, "only {checked} poses compared");
-    let turns = frames.iter().filter(|f| f.goal.command != MissionGoal::FORWARD).count();
+    let turns = frames
+        .iter()
+        .filter(|f| f.goal.command != MissionGoal::FORWARD)
+        .count();
     assert!(turns >= 10, "only {turns} LEFT/RIGHT goals");
 }
 
@@ -209,19 +239,32 @@ fn a_constant_velocity_plan_collides_in_a_noticeable_share_of_frames() {
     for f in &frames {
         let v = f.odom.twist.twist.linear.x;
         let hit = |px: f64, py: f64, j: usize| {
-            any_occupied(&f.gt_veh.frames[j], eval_box(px, py)) || any_occupied(&f.gt_ped.frames[j], eval_box(px, py))
+            any_occupied(&f.gt_veh.frames[j], eval_box(px, py))
+                || any_occupied(&f.gt_ped.frames[j], eval_box(px, py))
         };
         if (0..6).any(|j| hit(v * 0.5 * (j + 1) as f64, 0.0, j)) {
             cv += 1;
         }
-        if (0..6).any(|j| hit(f.future.poses[j].pose.position.x, f.future.poses[j].pose.position.y, j)) {
+        if (0..6).any(|j| {
+            hit(
+                f.future.poses[j].pose.position.x,
+                f.future.poses[j].pose.position.y,
+                j,
+            )
+        }) {
             gt += 1;
         }
     }
     let n = frames.len() as f64;
     eprintln!("constant velocity collides in {cv}/{n} keyframes, the expert's box (eval convention) in {gt}");
-    assert!(cv as f64 / n >= 0.10, "constant velocity collides in only {cv} of {n} keyframes");
-    assert!((gt as f64) < 0.3 * cv as f64, "the expert collides too often in the eval convention: {gt}");
+    assert!(
+        cv as f64 / n >= 0.10,
+        "constant velocity collides in only {cv} of {n} keyframes"
+    );
+    assert!(
+        (gt as f64) < 0.3 * cv as f64,
+        "the expert collides too often in the eval convention: {gt}"
+    );
 }
 
 #[derive(Parser)]
@@ -237,7 +280,9 @@ fn readme_commands() -> Vec<GenerateArgs> {
         .filter_map(|l| l.trim().strip_prefix("agent_driver generate "))
         .map(|rest| {
             let words = std::iter::once("generate").chain(rest.split_whitespace());
-            Cmd::try_parse_from(words).expect("README command parses").args
+            Cmd::try_parse_from(words)
+                .expect("README command parses")
+                .args
         })
         .collect()
 }
@@ -245,7 +290,10 @@ fn readme_commands() -> Vec<GenerateArgs> {
 #[test]
 fn committed_bags_regenerate_byte_for_byte() {
     let cmds = readme_commands();
-    assert!(cmds.len() >= 2, "bags/README.md should give the val and train commands");
+    assert!(
+        cmds.len() >= 2,
+        "bags/README.md should give the val and train commands"
+    );
     let tmp = tempfile::tempdir().unwrap();
     for (n, mut args) in cmds.into_iter().enumerate() {
         let committed_bag = repo().join(&args.out);
@@ -253,20 +301,36 @@ fn committed_bags_regenerate_byte_for_byte() {
         let name = args.out.file_name().unwrap().to_owned();
         args.out = tmp.path().join(format!("{n}")).join(&name);
         std::fs::create_dir_all(args.out.parent().unwrap()).unwrap();
-        args.manifest = committed_manifest.as_ref().map(|_| tmp.path().join(format!("{n}.json")));
+        args.manifest = committed_manifest
+            .as_ref()
+            .map(|_| tmp.path().join(format!("{n}.json")));
         generate(&args).expect("generation succeeds");
-        let mut files: Vec<_> = std::fs::read_dir(&committed_bag).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let mut files: Vec<_> = std::fs::read_dir(&committed_bag)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         files.sort();
-        let mut fresh: Vec<_> = std::fs::read_dir(&args.out).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let mut fresh: Vec<_> = std::fs::read_dir(&args.out)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         fresh.sort();
         assert_eq!(files, fresh, "files of {}", committed_bag.display());
         for f in files {
             let a = std::fs::read(committed_bag.join(&f)).unwrap();
             let b = std::fs::read(args.out.join(&f)).unwrap();
-            assert!(a == b, "{} differs from a fresh regeneration", committed_bag.join(&f).display());
+            assert!(
+                a == b,
+                "{} differs from a fresh regeneration",
+                committed_bag.join(&f).display()
+            );
         }
         if let (Some(c), Some(m)) = (committed_manifest, &args.manifest) {
-            assert!(std::fs::read(&c).unwrap() == std::fs::read(m).unwrap(), "{} differs", c.display());
+            assert!(
+                std::fs::read(&c).unwrap() == std::fs::read(m).unwrap(),
+                "{} differs",
+                c.display()
+            );
         }
     }
 }
@@ -274,10 +338,15 @@ fn committed_bags_regenerate_byte_for_byte() {
 #[test]
 fn every_family_is_in_val_and_train() {
     for name in ["val", "train"] {
-        let text = std::fs::read_to_string(repo().join(format!("bags/{name}.manifest.json"))).unwrap();
+        let text =
+            std::fs::read_to_string(repo().join(format!("bags/{name}.manifest.json"))).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let fams: std::collections::BTreeSet<&str> =
-            v["frames"].as_array().unwrap().iter().map(|f| f["family"].as_str().unwrap()).collect();
+        let fams: std::collections::BTreeSet<&str> = v["frames"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["family"].as_str().unwrap())
+            .collect();
         for f in agent_driver_scenario::scenes::FAMILIES {
             assert!(fams.contains(f.name()), "{name} lacks {}", f.name());
         }
@@ -287,7 +356,17 @@ fn every_family_is_in_val_and_train() {
 #[test]
 fn bad_arguments_are_errors_not_panics() {
     let tmp = tempfile::tempdir().unwrap();
-    let base = Cmd::try_parse_from(["g", "--out", tmp.path().join("x").to_str().unwrap(), "--scenes", "1", "--frames", "2"]).unwrap().args;
+    let base = Cmd::try_parse_from([
+        "g",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+        "--scenes",
+        "1",
+        "--frames",
+        "2",
+    ])
+    .unwrap()
+    .args;
     for mutate in [
         |a: &mut GenerateArgs| a.mix = "warp_drive=1".into(),
         |a: &mut GenerateArgs| a.scenes = 0,
