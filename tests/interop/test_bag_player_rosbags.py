@@ -8,7 +8,8 @@ Checked: rclpy gets every payload as rosbags serialized it (RTPS may add up to 3
 padding bytes), its decoded grids equal the numpy arrays written, `/clock` carries the
 bag time, our reader reads the rosbags bag exactly, and the recorded bag holds exactly
 the rosbags bytes. A second test is the lockstep contract with an rclpy planner stand-in
-that answers each keyframe with a PlanResult after a delay.
+that answers each keyframe with a PlanResult after a delay; a third has rclpy publish
+and checks that the recorder stores each message exactly as rosbags encodes it.
 
 Run inside the netns (see conftest.py); binaries from $AGENT_DRIVER_BIN_DIR.
 """
@@ -246,3 +247,43 @@ def test_lockstep_with_an_rclpy_planner_stand_in(tmp_path, spawn, rclpy_node):
     # Each keyframe after the first came only once the previous plan had been sent.
     for k in range(1, FRAMES):
         assert odom_seen[k][2] >= sent_at[k - 1], f"keyframe {k} did not wait for plan {k - 1}"
+
+
+def test_recorder_keeps_rclpy_messages_as_serialized(tmp_path, spawn, rclpy_node):
+    """rclpy (Fast DDS) publishes; our recorder's bag holds each message exactly as a
+    plain CDR encoder (rosbags) serializes it: no trailing RTPS padding, header 00 01 00 00.
+    (rclpy's serialize_message() is no reference here: its alignment gaps hold stale
+    buffer bytes, while what Fast DDS puts on the wire has zeros there.)"""
+    from agent_driver_msgs.msg import SceneFrame
+    from std_msgs.msg import String
+
+    node, executor = rclpy_node
+    scene_pub = node.create_publisher(SceneFrame, SCENE, qos())
+    text_pub = node.create_publisher(String, "/chatter", qos())
+    msgs = [SceneFrame(scene_token="t" * n, frame_token="f", frame_index=n) for n in range(1, 9)]
+    texts = [String(data="x" * n + "é") for n in range(8)]
+    bag = tmp_path / "from_rclpy"
+    rec = spawn([exe("bag_recorder"), "-o", bag, "--topics", f"{SCENE},/chatter",
+                 "--stop-after-messages", len(msgs) + len(texts)], name="bag_recorder")
+    rec.wait_for_output("recording to", 30)
+    spin_until(executor, lambda: rec.output().count("subscribed") >= 2, 30, "the recorder to subscribe")
+    time.sleep(1.0)  # let the recorder's readers match before the burst
+    for m, s in zip(msgs, texts):
+        scene_pub.publish(m)
+        text_pub.publish(s)
+        executor.spin_once(timeout_sec=0.01)
+    assert rec.wait(30) == 0, rec.output()
+
+    code, doc = dump(bag)
+    assert code == 0 and doc["damage"] == []
+    got = {t: [bytes.fromhex(m["data"]) for m in doc["messages"] if m["topic"] == t] for t in (SCENE, "/chatter")}
+    store = typestore()
+    Scene = store.types["agent_driver_msgs/msg/SceneFrame"]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    for m, r in zip(msgs, got[SCENE]):
+        want = bytes(store.serialize_cdr(Scene(header=Header(stamp=Time(sec=0, nanosec=0), frame_id=""),
+                                               scene_token=m.scene_token, frame_token="f",
+                                               frame_index=m.frame_index), Scene.__msgtype__))
+        assert r == want, (r.hex(), want.hex())
+    for s, r in zip(texts, got["/chatter"]):
+        assert r == bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data=s.data), "std_msgs/msg/String"))
