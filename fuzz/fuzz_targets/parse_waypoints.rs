@@ -7,7 +7,10 @@ use libfuzzer_sys::fuzz_target;
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
     if let Ok(w) = agent_driver_llm::parse_waypoints(&text) {
-        assert!(w.iter().all(|(x, y)| x.is_finite() && y.is_finite()), "{w:?}");
+        assert!(
+            w.iter().all(|(x, y)| x.is_finite() && y.is_finite()),
+            "{w:?}"
+        );
         // the plan printed back in the prompt format parses to the same numbers
         let printed = format!(
             "[{}]",

@@ -98,7 +98,10 @@ fuzz_target!(|data: &[u8]| {
         assert!(out.cost_after <= out.cost_before, "{out:?}");
     } else {
         for (a, b) in out.waypoints.iter().zip(&plan) {
-            assert_eq!((a.x.to_bits(), a.y.to_bits()), (b.x.to_bits(), b.y.to_bits()));
+            assert_eq!(
+                (a.x.to_bits(), a.y.to_bits()),
+                (b.x.to_bits(), b.y.to_bits())
+            );
         }
     }
 });

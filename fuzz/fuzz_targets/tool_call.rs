@@ -73,7 +73,10 @@ fn frame() -> &'static Frame {
                 .collect(),
         };
         let mut layers = std::collections::BTreeMap::new();
-        layers.insert(layer::DRIVABLE.to_string(), grid(&|q| if q.y.abs() < 5.0 { 1.0 } else { 0.0 }));
+        layers.insert(
+            layer::DRIVABLE.to_string(),
+            grid(&|q| if q.y.abs() < 5.0 { 1.0 } else { 0.0 }),
+        );
         layers.insert(
             layer::LANE_DIVIDER.to_string(),
             grid(&|q| if (q.y - 1.75).abs() < 0.25 { 0.9 } else { 0.0 }),
@@ -84,7 +87,13 @@ fn frame() -> &'static Frame {
         );
         layers.insert(
             layer::BOUNDARY.to_string(),
-            grid(&|q| if (q.y.abs() - 5.0).abs() < 0.25 { 0.9 } else { 0.0 }),
+            grid(&|q| {
+                if (q.y.abs() - 5.0).abs() < 0.25 {
+                    0.9
+                } else {
+                    0.0
+                }
+            }),
         );
         Frame {
             objects: Some(objects),
