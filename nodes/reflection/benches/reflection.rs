@@ -27,7 +27,9 @@ impl Lcg {
 }
 
 /// The frame and two plans: one into the leader (flags), one stopping behind it (clear).
-fn scene() -> (Frame, [Vec2; 6], [Vec2; 6]) {
+/// `dense` adds two false-positive blobs beside the plan, for about the reference bench's
+/// median number of obstacle cells in the cost (416).
+fn scene(dense: bool) -> (Frame, [Vec2; 6], [Vec2; 6]) {
     let mut rng = Lcg(7);
     let mut objects = vec![Object {
         id: 0,
@@ -112,10 +114,15 @@ fn scene() -> (Frame, [Vec2; 6], [Vec2; 6]) {
                     }
                 }
             }
-            // one false-positive blob, as perception gives
+            // false-positive blobs, as perception gives
+            let mut blobs = vec![(Vec2::new(-12.0, 6.0), 2.0)];
+            if dense {
+                blobs.push((Vec2::new(7.0, 4.6), 2.5));
+                blobs.push((Vec2::new(13.0, -4.4), 2.5));
+            }
             for (i, v) in data.iter_mut().enumerate() {
                 let q = meta.centre_of(i % 200, i / 200);
-                if q.distance(Vec2::new(-12.0, 6.0)) < 2.0 {
+                if blobs.iter().any(|(c, r)| q.distance(*c) < *r) {
                     *v = v.max(0.3);
                 }
             }
@@ -134,7 +141,8 @@ fn scene() -> (Frame, [Vec2; 6], [Vec2; 6]) {
 }
 
 fn benches(c: &mut Criterion) {
-    let (frame, into_leader, behind) = scene();
+    let (frame, into_leader, behind) = scene(false);
+    let (dense, dense_plan, _) = scene(true);
     let p = ReflectionParams::default();
     let cp = p.check_params();
     let first = reflect(&frame, &into_leader, &p);
@@ -145,6 +153,7 @@ fn benches(c: &mut Criterion) {
     );
     assert!(!reflect(&frame, &behind, &p).collided_before);
     eprintln!("bench scene: {}", first.detail);
+    eprintln!("dense scene: {}", reflect(&dense, &dense_plan, &p).detail);
 
     let mut g = c.benchmark_group("reflection");
     g.measurement_time(Duration::from_secs(5));
@@ -158,6 +167,9 @@ fn benches(c: &mut Criterion) {
         "reflect colliding plan (check + optimise + re-check)",
         |b| b.iter(|| reflect(black_box(&frame), black_box(&into_leader), &p)),
     );
+    g.bench_function("reflect colliding plan, dense (about 416 cells)", |b| {
+        b.iter(|| reflect(black_box(&dense), black_box(&dense_plan), &p))
+    });
     g.bench_function("Objective::new (obstacle sets)", |b| {
         b.iter(|| Objective::new(black_box(&frame), black_box(&into_leader), &p))
     });
@@ -194,7 +206,8 @@ fn main() {
     c.final_summary();
     // `cargo test --benches` runs this binary without `--bench`: skip the timing loops
     if std::env::args().any(|a| a == "--bench") {
-        let (frame, into_leader, behind) = scene();
+        let (frame, into_leader, behind) = scene(false);
+        let (dense, dense_plan, _) = scene(true);
         let p = ReflectionParams::default();
         let cp = p.check_params();
         percentiles("check_collision (colliding plan)", || {
@@ -205,6 +218,9 @@ fn main() {
         });
         percentiles("reflect colliding plan", || {
             black_box(reflect(&frame, &into_leader, &p));
+        });
+        percentiles("reflect colliding plan, dense", || {
+            black_box(reflect(&dense, &dense_plan, &p));
         });
     }
 }
