@@ -95,8 +95,10 @@ fn eval_box(px: f64, py: f64) -> impl Fn(f64, f64) -> bool {
     move |x, y| (x - px - 0.5).abs() <= 4.084 / 2.0 && (y - py).abs() <= 1.85 / 2.0
 }
 
-fn val() -> Vec<Frame> {
-    load(&repo().join("bags/val"))
+/// bags/val, decoded once for all tests of this file.
+fn val() -> &'static [Frame] {
+    static VAL: std::sync::OnceLock<Vec<Frame>> = std::sync::OnceLock::new();
+    VAL.get_or_init(|| load(&repo().join("bags/val")))
 }
 
 #[test]
