@@ -238,7 +238,7 @@ fn a_constant_velocity_plan_collides_in_a_noticeable_share_of_frames() {
     let frames = val();
     let mut cv = 0;
     let mut gt = 0;
-    for f in &frames {
+    for f in frames {
         let v = f.odom.twist.twist.linear.x;
         let hit = |px: f64, py: f64, j: usize| {
             any_occupied(&f.gt_veh.frames[j], eval_box(px, py))
