@@ -38,7 +38,8 @@ fi
 # ---- inside the network namespace
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-77}
 export RMW_IMPLEMENTATION=
-export RUST_LOG=warn
+# RustDDS warns about every large UDP datagram it sends; keep our own warnings only
+export RUST_LOG=warn,rustdds=error
 work=$(mktemp -d)
 pids=()
 cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; rm -rf "$work"; }
@@ -67,6 +68,9 @@ wait_line "$work/tool_server.log" "tool_server ready" 30
 echo "tool_server RSS before frames: $(rss_kb $ts) kB"
 "$rel/examples/calltool_rtt" --calls "$calls" --frames 25
 echo "tool_server RSS holding 20 frames: $(rss_kb $ts) kB (peak $(hwm_kb $ts) kB)"
+# 60 more frames through the ring of 20: the RSS must not grow with the frames seen
+"$rel/examples/calltool_rtt" --calls 20 --frames 60 --first-stamp 2000 >/dev/null
+echo "tool_server RSS after 85 frames in all: $(rss_kb $ts) kB (peak $(hwm_kb $ts) kB)"
 kill "$ts"; wait "$ts" 2>/dev/null || true
 
 echo

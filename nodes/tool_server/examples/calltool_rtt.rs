@@ -25,8 +25,10 @@ use agent_driver_interfaces::std_msgs::msg::Header;
 use agent_driver_runtime::{qos, RosArgs, RosNode};
 use anyhow::{bail, Context as _};
 
-/// The functions timed, with their arguments (text frame).
+/// The functions timed, with their arguments (text frame). The first is not a function:
+/// its answer (ok = false, no frame read) is the DDS round trip with next to no work.
 const CASES: &[(&str, &str)] = &[
+    ("no_such_function", "{}"),
     ("get_leading_object_detection", "{}"),
     ("get_front_object_detections", "{}"),
     (
@@ -46,12 +48,14 @@ const CASES: &[(&str, &str)] = &[
 struct Opts {
     calls: usize,
     frames: usize,
+    first_stamp: i32,
 }
 
 fn opts() -> anyhow::Result<Opts> {
     let mut o = Opts {
         calls: 300,
         frames: 25,
+        first_stamp: 1000,
     };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -64,8 +68,11 @@ fn opts() -> anyhow::Result<Opts> {
         match a.as_str() {
             "--calls" => o.calls = num("--calls")?.max(1),
             "--frames" => o.frames = num("--frames")?.max(1),
+            "--first-stamp" => o.first_stamp = num("--first-stamp")? as i32,
             "--ros-args" => break,
-            other => bail!("unknown argument {other} (use --calls N, --frames N)"),
+            other => {
+                bail!("unknown argument {other} (use --calls N, --frames N, --first-stamp SEC)")
+            }
         }
     }
     Ok(o)
@@ -195,10 +202,10 @@ async fn main() -> anyhow::Result<()> {
     let client = node.service_client::<CallTool>("/agent_driver/call_tool")?;
     client.wait_for_service(Duration::from_secs(20)).await?;
 
-    let newest = 1000 + o.frames as i32 - 1;
+    let newest = o.first_stamp + o.frames as i32 - 1;
     let t_pub = Instant::now();
     for i in 0..o.frames {
-        let (d, p, g, m) = world(1000 + i as i32);
+        let (d, p, g, m) = world(o.first_stamp + i as i32);
         det.publish(d).await?;
         pred.publish(p).await?;
         // pace the large messages: an unpaced burst overflows the UDP buffers
@@ -239,9 +246,10 @@ async fn main() -> anyhow::Result<()> {
     }
     for (function, args) in CASES {
         let req = request(function, args);
+        let expect_ok = *function != "no_such_function";
         let first = client.call(req.clone(), Duration::from_secs(5)).await?;
-        if !first.ok {
-            bail!("{function}: {}", first.error);
+        if first.ok != expect_ok {
+            bail!("{function}: ok = {}: {}", first.ok, first.error);
         }
         for _ in 0..20 {
             client.call(req.clone(), Duration::from_secs(5)).await?;
@@ -251,8 +259,8 @@ async fn main() -> anyhow::Result<()> {
             let t = Instant::now();
             let r = client.call(req.clone(), Duration::from_secs(5)).await?;
             us.push(t.elapsed().as_secs_f64() * 1e6);
-            if !r.ok {
-                bail!("{function}: {}", r.error);
+            if r.ok != expect_ok {
+                bail!("{function}: ok = {}: {}", r.ok, r.error);
             }
         }
         us.sort_by(f64::total_cmp);
@@ -265,7 +273,7 @@ async fn main() -> anyhow::Result<()> {
                 "p99_us": percentile(&us, 0.99).round(),
                 "min_us": us[0].round(),
                 "max_us": us[us.len() - 1].round(),
-                "text_bytes": first.text.len(),
+                "answer_bytes": first.text.len() + first.result_json.len() + first.error.len(),
             })
         );
     }

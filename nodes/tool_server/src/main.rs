@@ -106,8 +106,21 @@ async fn call(
     }
 }
 
+/// Keeps every allocation of 128 kB or more (a grid, a frame's object list) in its own
+/// mapping. glibc's default raises this threshold after the first such free, after which
+/// evicted frames leave fragments on the heap: the same 20 held frames measured 150 MB
+/// of RSS that way against 108 MB with the fixed threshold (docs/tools.md).
+fn fixed_mmap_threshold() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets an allocator tunable (under the allocator's own lock).
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 128 * 1024);
+    }
+}
+
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
+    fixed_mmap_threshold();
     let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
     logging::try_init(&ros_args);
     let node = RosNode::builder("tool_server")
