@@ -35,6 +35,10 @@ enum Command {
     /// The main job: start the graph, replay a scenario bag in lockstep, record the plans
     /// and print the metric table next to the baselines.
     Demo(demo::DemoArgs),
+    /// The paper's ablation study in-process: the full system and each stage switched
+    /// off, planned over every keyframe of a bag and scored (`--latency PLAN_BAG`: the
+    /// per-stage latencies of recorded PlanResults instead).
+    Ablate(agent_driver_replay::ablate::AblateArgs),
     /// The experience memory: `memory build --bags BAG... --out STORE`.
     Memory {
         #[command(subcommand)]
@@ -57,6 +61,9 @@ fn main() -> ExitCode {
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Ablate(args) => {
+            agent_driver_replay::ablate::run(&args).map(|()| ExitCode::SUCCESS)
+        }
         Command::Memory {
             command: MemoryCommand::Build(args),
         } => memory_build::run(&args).map(|()| ExitCode::SUCCESS),
