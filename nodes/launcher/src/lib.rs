@@ -174,6 +174,9 @@ pub struct LaunchArgs {
     /// Seconds between SIGINT and SIGKILL when stopping.
     #[arg(long, default_value_t = 5.0, value_name = "S")]
     pub grace: f64,
+    /// Seconds between the starts of consecutive nodes (in start order).
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub start_interval: f64,
     /// Never restart: a node that dies is reported and the launch stops.
     #[arg(long)]
     pub no_restart: bool,
@@ -204,6 +207,7 @@ impl Default for LaunchArgs {
             backoff_initial: 0.5,
             backoff_max: 10.0,
             grace: 5.0,
+            start_interval: 0.0,
             no_restart: false,
             keep_going: false,
             stderr_lines: 20,
@@ -263,6 +267,7 @@ impl LaunchArgs {
             stderr_tail_lines: self.stderr_lines,
             stop_all_on_give_up: !self.keep_going,
             forward_output: true,
+            start_interval: seconds("start-interval", self.start_interval, false)?,
         })
     }
 

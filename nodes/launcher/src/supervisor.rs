@@ -138,6 +138,9 @@ pub struct SupervisorConfig {
     pub stop_all_on_give_up: bool,
     /// Copy the children's stdout / stderr lines to ours, prefixed with `[name]`.
     pub forward_output: bool,
+    /// Delay between the first starts of consecutive children (so they start in order
+    /// rather than all in the same instant).
+    pub start_interval: Duration,
 }
 
 impl Default for SupervisorConfig {
@@ -148,6 +151,7 @@ impl Default for SupervisorConfig {
             stderr_tail_lines: 20,
             stop_all_on_give_up: true,
             forward_output: true,
+            start_interval: Duration::ZERO,
         }
     }
 }
@@ -471,9 +475,11 @@ impl Supervisor {
     pub async fn run(self) -> Outcome {
         let reporter = Reporter(self.events);
         let mut tasks = JoinSet::new();
-        for spec in self.children {
+        for (i, spec) in self.children.into_iter().enumerate() {
+            let first_start = self.config.start_interval.saturating_mul(i as u32);
             tasks.spawn(supervise(
                 spec,
+                first_start,
                 self.config.clone(),
                 self.stop.0.subscribe(),
                 reporter.clone(),
@@ -694,10 +700,17 @@ async fn shut_down(
 /// One child's life: start, watch, restart, until stopped or given up.
 async fn supervise(
     spec: ChildSpec,
+    first_start: Duration,
     config: Arc<SupervisorConfig>,
     mut stop: watch::Receiver<Stop>,
     reporter: Reporter,
 ) -> End {
+    if !first_start.is_zero() {
+        tokio::select! {
+            _ = tokio::time::sleep(first_start) => {}
+            _ = stopped(&mut stop, Stop::Graceful) => return End::Stopped,
+        }
+    }
     let policy = &config.restart;
     let name = spec.name.clone();
     let mut starts = 0u32;

@@ -29,6 +29,7 @@ fn quick_config(max_restarts: u32) -> SupervisorConfig {
         stderr_tail_lines: 3,
         stop_all_on_give_up: true,
         forward_output: false,
+        start_interval: Duration::ZERO,
     }
 }
 
@@ -247,6 +248,35 @@ async fn a_child_that_ignores_sigint_is_killed_after_the_grace_period() {
     assert!(events.iter().any(|e| matches!(e,
         Event::Stopped { name, reason: ExitReason::Signal(9) } if name == "stubborn")));
     assert!(started.elapsed() >= Duration::from_millis(800));
+}
+
+#[tokio::test]
+async fn children_start_in_order_with_the_start_interval() {
+    let (tx, mut rx) = mpsc::unbounded_channel();
+    let mut config = quick_config(3);
+    config.start_interval = Duration::from_millis(300);
+    let children = vec![
+        sh("first", "exec sleep 600"),
+        sh("second", "exec sleep 600"),
+    ];
+    let supervisor = Supervisor::new(children, config).with_events(tx);
+    let stop = supervisor.stop_handle();
+    let run = tokio::spawn(supervisor.run());
+    let started = |name: &'static str| move |e: &Event| matches!(e, Event::Started { name: n, .. } if n == name);
+    next_event(&mut rx, "first started", started("first")).await;
+    let t0 = Instant::now();
+    next_event(&mut rx, "second started", started("second")).await;
+    assert!(
+        t0.elapsed() >= Duration::from_millis(250),
+        "{:?}",
+        t0.elapsed()
+    );
+    stop.stop();
+    assert!(tokio::time::timeout(Duration::from_secs(10), run)
+        .await
+        .unwrap()
+        .unwrap()
+        .is_clean());
 }
 
 #[tokio::test]
