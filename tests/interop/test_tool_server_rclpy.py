@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, PoseWithCovariance, Quaternion
+from geometry_msgs.msg import Point, Pose, PoseWithCovariance, Quaternion, Vector3
 from nav_msgs.msg import MapMetaData, OccupancyGrid, Odometry
 from std_msgs.msg import Header
 from agent_driver_msgs.msg import BevMap, MapLayer, OccupancyForecast, WorldDetections
@@ -65,7 +65,6 @@ def shape(obj):
 
 
 def _vec(x, y, z):
-    from geometry_msgs.msg import Vector3
     return Vector3(x=float(x), y=float(y), z=float(z))
 
 
