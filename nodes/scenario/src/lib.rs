@@ -250,9 +250,10 @@ pub fn naive_conflicts(scene: &Scene, states: &[Vec<Snap>], frames: usize) -> us
         .count()
 }
 
-/// Builds and simulates scene `index` of a run: the first variant (from a fixed sequence
-/// of seeds) whose ego never touches another box and never leaves the drivable area, and,
-/// in the first tries, where a naive constant-velocity plan would collide at least once.
+/// Builds and simulates scene `index` of a run from a fixed sequence of seeds: only
+/// variants whose ego never touches another box and never leaves the drivable area count;
+/// the first where a naive constant-velocity plan would collide in at least a fifth of the
+/// keyframes is taken, else (after 12 valid ones) the one with the most such keyframes.
 pub fn simulate_scene(
     seed: u64,
     index: usize,
@@ -262,8 +263,10 @@ pub fn simulate_scene(
     let duration = (frames.saturating_sub(1)) as f64 * 0.5 + GT_STEPS as f64 * 0.5;
     let steps = (frames.saturating_sub(1) + GT_STEPS) * STEPS_PER_KEYFRAME;
     let base = Rng::new(seed).fork(index as u64 + 1);
-    let tries = 60;
-    let mut fallback: Option<SimulatedScene> = None;
+    let tries = 80;
+    // the valid variant with the most naive-plan conflicts so far
+    let mut best: Option<(usize, SimulatedScene)> = None;
+    let mut valid = 0;
     for attempt in 0..tries {
         let mut rng = base.fork(attempt as u64 + 1);
         let mut scene = scenes::build(family, &mut rng, duration);
@@ -271,6 +274,7 @@ pub fn simulate_scene(
         if first_ego_collision(&scene.world, &states).is_some() || !ego_on_road(&scene, &states) {
             continue;
         }
+        valid += 1;
         let token = format!("{:016x}{:016x}", rng.next_u64(), rng.next_u64());
         let sim = SimulatedScene {
             scene,
@@ -278,16 +282,18 @@ pub fn simulate_scene(
             token,
             attempts: attempt + 1,
         };
-        if naive_conflicts(&sim.scene, &sim.states, frames) > 0 {
+        let conflicts = naive_conflicts(&sim.scene, &sim.states, frames);
+        if conflicts >= (frames / 5).max(1) {
             return Ok(sim);
         }
-        if fallback.is_none() {
-            fallback = Some(sim);
+        if best.as_ref().is_none_or(|(c, _)| conflicts > *c) {
+            best = Some((conflicts, sim));
         }
-        if attempt >= 25 {
+        if valid >= 12 {
             break;
         }
     }
+    let fallback = best.map(|(_, s)| s);
     fallback.ok_or(ScenarioError::NoValidScene {
         index,
         family: family.name(),

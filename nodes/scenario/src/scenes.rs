@@ -291,8 +291,8 @@ pub fn build(family: Family, rng: &mut Rng, duration: f64) -> Scene {
                 });
             } else {
                 let other_path = fwd[other].clone();
-                let ahead = b.rng.range(4.0, 11.0);
-                let v_c = v_ego - b.rng.range(0.5, 3.5);
+                let ahead = b.rng.range(2.0, 8.0);
+                let v_c = v_ego - b.rng.range(1.5, 4.5);
                 let cutter = b.vehicle(&other_path, 60.0 + EGO_LENGTH + ahead, v_c);
                 let tc = b.rng.range(1.0, (duration - 6.0).max(1.5));
                 if let Motion::Lane(m) = &mut b.agents[cutter].motion {
@@ -361,8 +361,8 @@ pub fn build(family: Family, rng: &mut Rng, duration: f64) -> Scene {
                 b.parked(kind, &ego_path, sb, db);
                 let left = fwd[0].clone();
                 let v_l = v_ego * b.rng.range(0.9, 1.2);
-                b.stream(&left, 0.0, 60.0 + reach * 0.6, v_l, |s| {
-                    (s - 60.0).abs() < 35.0
+                b.stream(&left, -20.0, 60.0 + reach * 0.6, v_l, |s| {
+                    (s - 60.0).abs() < 9.0
                 });
             } else {
                 // the jaywalker steps out between two parked cars

@@ -382,7 +382,7 @@ impl World {
             // the expert ego goes around a standing vehicle when a neighbouring lane is free
             if is_ego && (m.d - m.d_target).abs() < 0.1 {
                 if let Some((gap, j)) = blocker {
-                    if gap < 45.0 {
+                    if gap < 30.0 {
                         new_targets[0] = self.free_lane(&others, j, m);
                     }
                 }
