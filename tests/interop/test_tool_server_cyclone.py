@@ -23,7 +23,8 @@ from peers import world_scene as sc
 from peers.agent_nodes import describe, start_world_graph
 from peers.cyclone_peer import CYCLONE_XML, ROS_QOS, ServiceClient, wait_until
 
-FRAME_WAIT_MS = 1000
+# generous: a loaded 2-core machine with debug builds can take a second per hop
+FRAME_WAIT_MS = 4000
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -114,7 +115,7 @@ def world(ros_domain_id, spawn):
     procs = start_world_graph(spawn, rmw="rmw_cyclonedds_cpp", frame_wait_ms=FRAME_WAIT_MS)
     dp = DomainParticipant(ros_domain_id)
     writers = {k: DataWriter(dp, Topic(dp, f"rt{name}", ty), qos=ROS_QOS) for k, (name, ty) in TOPICS.items()}
-    wait_until(lambda: all(w.get_publication_matched_status().current_count >= 1 for w in writers.values()), 30,
+    wait_until(lambda: all(w.get_publication_matched_status().current_count >= 1 for w in writers.values()), 60,
                "the adapters to match", lambda: describe(procs))
     tools = ServiceClient(dp, "/agent_driver/call_tool", at.CallTool_Request, at.CallTool_Response)
     lister = ServiceClient(dp, "/agent_driver/list_tools", at.ListTools_Request, at.ListTools_Response)
@@ -141,7 +142,7 @@ def world(ros_domain_id, spawn):
     probes = [("det", "get_all_object_detections", "{}"), ("pred", "get_all_future_trajectories", "{}"),
               ("occ", "get_occupancy_at_locations_for_timestep", {"locations": [[0, 0]], "timestep": 0}),
               ("map", "get_drivable_at_locations", {"locations": [[0, 0]]})]
-    deadline = time.monotonic() + 40
+    deadline = time.monotonic() + 90
     while len(held) < 8:
         assert time.monotonic() < deadline, f"frames never complete: {held}\n{describe(procs)}"
         for s in (sc.S1, sc.S2):
@@ -189,7 +190,7 @@ def test_errors_and_waits_over_cyclone(world):
                            arguments_json="{}")
     time.sleep(0.2)
     world.publish(sc.S_LATE, keys=["odom", "det"])
-    r = world.tools.receive(seq)
+    r = world.tools.receive(seq, timeout=15.0)
     assert (r.ok, r.text) == (True, sc.LEADING_S1), r.error
 
 

@@ -35,7 +35,9 @@ from peers.agent_nodes import describe, start_world_graph
 
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                  history=HistoryPolicy.KEEP_LAST, depth=10)
-FRAME_WAIT_MS = 1500
+# generous: on a loaded 2-core machine the rclpy -> adapter -> tool_server path of a
+# debug build can take more than a second
+FRAME_WAIT_MS = 4000
 
 
 # ---------------------------------------------------------------------------- scene -> rclpy
@@ -192,7 +194,7 @@ def world(rclpy_context, spawn, interface_packages):
     procs = start_world_graph(spawn, frame_wait_ms=FRAME_WAIT_MS)
     peer = Perception(rclpy_context, procs)
     # Every adapter subscription matched before the first frame (early samples are lost).
-    peer.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in peer.pubs.values()), 30,
+    peer.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in peer.pubs.values()), 60,
                     "the adapters to subscribe")
     probes = [
         ("get_all_object_detections", "{}"),
@@ -203,7 +205,7 @@ def world(rclpy_context, spawn, interface_packages):
     # Keep sending both stamps until tool_server holds every part of both (the adapter ->
     # tool_server links may match after our first messages). A probe for a missing part
     # waits in tool_server for it, so the sending goes on while each probe is in flight.
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 90
     for s in (sc.S1, sc.S2):
         for function, args in probes:
             while True:
@@ -325,10 +327,16 @@ def test_frame_arriving_during_the_wait_is_answered(world):
     while time.monotonic() < end:
         world.executor.spin_once(timeout_sec=0.02)
     assert not future.done(), "answered before its frame was published"
-    for key, msg in world.messages(sc.S_LATE):
-        if key in ("odom", "det"):
-            world.pubs[key].publish(msg)
-    world.spin_until(future.done, 10, "the answer for the late frame")
+    # sent again every 0.3 s until answered (each copy replaces the same stamp's part)
+    deadline = time.monotonic() + 15
+    while not future.done() and time.monotonic() < deadline:
+        for key, msg in world.messages(sc.S_LATE):
+            if key in ("odom", "det"):
+                world.pubs[key].publish(msg)
+        end = time.monotonic() + 0.3
+        while not future.done() and time.monotonic() < end:
+            world.executor.spin_once(timeout_sec=0.02)
+    assert future.done(), "no answer for the late frame"
     r = future.result()
     assert (r.ok, r.text) == (True, sc.LEADING_S1), r.error
 

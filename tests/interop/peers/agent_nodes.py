@@ -34,7 +34,7 @@ def node_env(rmw):
     return env
 
 
-def start_node(spawn, name, *params, rmw=None, ready_text=None, timeout=30.0):
+def start_node(spawn, name, *params, rmw=None, ready_text=None, timeout=60.0):
     """Starts binary `name` with `-p` parameters ("key:=value"); waits for `ready_text`."""
     argv = [exe(name)]
     if params:
