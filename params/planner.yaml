@@ -36,5 +36,5 @@ planner:
       max_lateral_jump: 2.5
     embedded:
       experience_weight: 0.5      # weight of the retrieved path at score 1
-      headway: 1.2                # IDM time headway behind a leader, s
-      min_gap: 2.0                # IDM standstill gap, m
+      headway: 1.4                # IDM time headway behind a leader, s
+      min_gap: 3.0                # IDM standstill gap, m

@@ -21,10 +21,16 @@ use crate::embedded::{
     notable_objects, objects_from_json, prediction_call, EmbeddedParams, NotableObject, SeenObject,
 };
 use crate::motion::{
-    check_plausible, comfortable_stop, waypoints_text, MotionLimits, Waypoints, WAYPOINTS,
+    check_plausible, comfortable_stop, parse_motion_plan, waypoints_text, MotionLimits, Waypoints,
+    WAYPOINTS,
+};
+use crate::openai::{
+    motion_prompt, reasoning_prompt, repair_prompt, split_reasoning, system_prompt, tool_prompt,
+    Exchange, OpenAiReasoner,
 };
 use crate::plan::DrivingPlan;
 use crate::reflect::{reflect, ReflectionParams};
+use agent_driver_llm::{Message, Tool};
 
 /// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
 /// fallback always run.
@@ -112,6 +118,8 @@ pub enum Reasoner {
     /// Rules, offline, deterministic.
     #[default]
     Embedded,
+    /// An OpenAI-compatible LLM, with the embedded reasoner as its fallback.
+    OpenAi(Box<OpenAiReasoner>),
 }
 
 impl Reasoner {
@@ -119,8 +127,168 @@ impl Reasoner {
     pub fn name(&self) -> &'static str {
         match self {
             Reasoner::Embedded => "embedded",
+            Reasoner::OpenAi(_) => "openai",
         }
     }
+}
+
+/// LLM counters of one frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct LlmCount {
+    calls: u32,
+    prompt: u32,
+    completion: u32,
+    invalid: u32,
+    repairs_left: u32,
+}
+
+impl LlmCount {
+    fn add(&mut self, x: &Exchange) {
+        self.calls += 1;
+        self.prompt += x.prompt_tokens;
+        self.completion += x.completion_tokens;
+    }
+}
+
+/// Records one LLM exchange: the prompt messages not yet recorded, then the reply.
+fn trace_exchange(stage: &str, prompt: &[Message], x: &Exchange, steps: &mut Vec<TraceStep>) {
+    for m in prompt {
+        steps.push(TraceStep {
+            stage: stage.into(),
+            role: match m.role {
+                agent_driver_llm::Role::System => "system",
+                agent_driver_llm::Role::User => "user",
+                agent_driver_llm::Role::Assistant => "assistant",
+                agent_driver_llm::Role::Tool => "tool",
+            }
+            .into(),
+            text: m.content.clone().unwrap_or_default(),
+            ok: true,
+            ..TraceStep::default()
+        });
+    }
+    let mut text = x.text.clone();
+    for (_, name, args) in &x.calls {
+        text.push_str(&format!("\ncall {name}({args})"));
+    }
+    steps.push(TraceStep {
+        stage: stage.into(),
+        role: "assistant".into(),
+        text,
+        ok: true,
+        duration: x.duration,
+        prompt_tokens: x.prompt_tokens,
+        completion_tokens: x.completion_tokens,
+        ..TraceStep::default()
+    });
+}
+
+/// Asks, parses, and repairs once (if the frame's repair budget allows).
+#[allow(clippy::too_many_arguments)]
+async fn ask_valid<T>(
+    r: &OpenAiReasoner,
+    stage: &str,
+    mut messages: Vec<Message>,
+    motion: bool,
+    deadline: Instant,
+    count: &mut LlmCount,
+    steps: &mut Vec<TraceStep>,
+    parse: impl Fn(&str) -> Result<T, String>,
+) -> Result<(T, String), String> {
+    let mut recorded = 0;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err("stage deadline passed".into());
+        }
+        let x = r
+            .call(messages.clone(), Vec::new(), motion, left)
+            .await
+            .map_err(|e| format!("LLM call failed: {e}"))?;
+        count.add(&x);
+        trace_exchange(stage, &messages[recorded..], &x, steps);
+        recorded = messages.len();
+        match parse(&x.text) {
+            Ok(v) => return Ok((v, x.text)),
+            Err(e) => {
+                count.invalid += 1;
+                if let Some(last) = steps.last_mut() {
+                    last.ok = false;
+                }
+                if count.repairs_left == 0 {
+                    return Err(format!("invalid reply ({e})"));
+                }
+                count.repairs_left -= 1;
+                messages.push(Message::assistant(x.text.clone()));
+                messages.push(Message::user(repair_prompt(&e)));
+            }
+        }
+    }
+}
+
+/// The LLM tool stage: one call offering every schema, its calls executed.
+#[allow(clippy::too_many_arguments)]
+async fn llm_tools(
+    r: &OpenAiReasoner,
+    stamp: &Time,
+    tf: TextFrame,
+    ego_prompt: &str,
+    services: &Services<'_>,
+    caller: &mut ToolCaller<'_>,
+    count: &mut LlmCount,
+    steps: &mut Vec<TraceStep>,
+) -> Result<Perception, String> {
+    let left = caller.deadline.saturating_duration_since(Instant::now());
+    let schemas = match with_deadline(left, services.tools.list_tools(None)).await {
+        Ok(s) => s,
+        Err(e) => match services.tools_fallback {
+            Some(fb) => fb
+                .list_tools(None)
+                .await
+                .map_err(|e2| format!("no tool schemas: {e}; {e2}"))?,
+            None => return Err(format!("no tool schemas: {e}")),
+        },
+    };
+    let tools: Vec<Tool> = schemas
+        .iter()
+        .filter_map(|v| Tool::from_openai_json(v).ok())
+        .collect();
+    let messages = vec![
+        Message::system(format!("{}\n{ego_prompt}", system_prompt(tf))),
+        Message::user(tool_prompt(r.settings.max_tool_calls)),
+    ];
+    let left = caller.deadline.saturating_duration_since(Instant::now());
+    let x = r
+        .call(messages.clone(), tools, false, left)
+        .await
+        .map_err(|e| format!("LLM call failed: {e}"))?;
+    count.add(&x);
+    trace_exchange("tools", &messages, &x, steps);
+    let mut out = Perception::default();
+    let mut texts = Vec::new();
+    let mut results = Vec::new();
+    for (_, name, args) in x.calls.iter().take(r.settings.max_tool_calls) {
+        if let Some(reply) = caller.call(stamp, name, args, steps).await {
+            texts.push(reply.text.clone());
+            results.push(reply.json);
+        }
+    }
+    for j in &results {
+        for o in objects_from_json(j, tf) {
+            if !out.objects.iter().any(|e| e.id == o.id) {
+                out.objects.push(o);
+            }
+        }
+    }
+    for j in &results {
+        attach_predictions(&mut out.objects, j, tf);
+    }
+    out.text = if texts.is_empty() {
+        String::new()
+    } else {
+        format!("*****Perception Results:*****\n{}\n", texts.join("\n"))
+    };
+    Ok(out)
 }
 
 /// The services a chain uses, each with an optional in-process fallback.
@@ -256,6 +424,7 @@ struct Perception {
 /// What the memory stage gathered.
 #[derive(Clone, Debug, Default)]
 struct Recall {
+    text: String,
     commonsense: String,
     experience: Option<(Waypoints, f64, String)>,
 }
@@ -519,6 +688,7 @@ async fn memory_stage(
             text.push_str(&format!("(memory note: {} via {})\n", r.error, r.path));
         }
     }
+    recall.text = text.clone();
     steps.push(TraceStep {
         stage: "memory".into(),
         role: "tool".into(),
@@ -567,6 +737,10 @@ pub async fn plan_frame(
     let mut steps = Vec::new();
     let mut latencies = Vec::new();
     let mut reasons: Vec<String> = Vec::new();
+    let mut count = LlmCount {
+        repairs_left: 1,
+        ..LlmCount::default()
+    };
     if !inputs.missing.is_empty() {
         steps.push(TraceStep::note(
             "ego",
@@ -612,8 +786,36 @@ pub async fn plan_frame(
                 )
                 .await
             }
+            Reasoner::OpenAi(r) => {
+                let asked = llm_tools(
+                    r,
+                    inputs.stamp,
+                    tf,
+                    &ego_prompt,
+                    services,
+                    &mut caller,
+                    &mut count,
+                    &mut steps,
+                )
+                .await;
+                match asked {
+                    Ok(p) => p,
+                    Err(e) => {
+                        reasons.push(format!("tools: {e}; embedded tool selection used"));
+                        embedded_tools(
+                            inputs.stamp,
+                            ego,
+                            tf,
+                            &cfg.embedded,
+                            &mut caller,
+                            &mut steps,
+                        )
+                        .await
+                    }
+                }
+            }
         };
-        tool_calls = (steps.len() - before) as u32;
+        tool_calls = steps[before..].iter().filter(|s| s.role == "tool").count() as u32;
         if let Some(why) = caller.failed {
             reasons.push(match services.tools_fallback {
                 Some(fb) => format!("tools: {why}; used {}", fb.name()),
@@ -734,6 +936,95 @@ pub async fn plan_frame(
             format!("comfortable stop: {}", waypoints_text(&waypoints, tf)),
         ));
     }
+    if let Reasoner::OpenAi(r) = reasoner {
+        // chain of thought and driving plan in one reply
+        let mut llm_plan: Option<DrivingPlan> = None;
+        let mut thoughts = String::new();
+        if sw.chain_of_thought || sw.task_plan {
+            let user = format!(
+                "{ego_prompt}{}{}\n{}",
+                perception.text,
+                recall.text,
+                reasoning_prompt()
+            );
+            let msgs = vec![Message::system(system_prompt(tf)), Message::user(user)];
+            let parsed = ask_valid(
+                r,
+                "reasoning",
+                msgs,
+                false,
+                Instant::now() + cfg.deadlines.reasoning,
+                &mut count,
+                &mut steps,
+                |t| {
+                    let (th, p) = split_reasoning(t)?;
+                    let plan = DrivingPlan::parse(&p).map_err(|e| e.to_string())?;
+                    Ok((th, plan))
+                },
+            )
+            .await;
+            match parsed {
+                Ok(((th, p), _)) => {
+                    thoughts = th;
+                    llm_plan = Some(p);
+                }
+                Err(e) => reasons.push(format!(
+                    "reasoning: {e}; embedded chain of thought and plan used"
+                )),
+            }
+        }
+        let reasoning = match llm_plan {
+            Some(p) if sw.chain_of_thought => {
+                format!("{thoughts}\nDriving Plan: {}\n", p.reference_label())
+            }
+            Some(p) => format!("Driving Plan: {}\n", p.reference_label()),
+            None => {
+                let mut t = if sw.chain_of_thought {
+                    cot_text(&notable, tf)
+                } else {
+                    String::new()
+                };
+                if let Some(p) = plan {
+                    t.push_str(&format!("Driving Plan: {}\n", p.reference_label()));
+                }
+                t
+            }
+        };
+        let user = format!(
+            "{ego_prompt}{}{}*****Reasoning:*****\n{reasoning}\n{}",
+            perception.text,
+            recall.text,
+            motion_prompt()
+        );
+        let msgs = vec![Message::system(system_prompt(tf)), Message::user(user)];
+        let limits = &cfg.limits;
+        let parsed = ask_valid(
+            r,
+            "motion_plan",
+            msgs,
+            true,
+            Instant::now() + cfg.deadlines.motion,
+            &mut count,
+            &mut steps,
+            |t| parse_motion_plan(t, tf, speed, limits).map_err(|e| e.to_string()),
+        )
+        .await;
+        match parsed {
+            Ok((w, _)) => {
+                waypoints = w;
+                source = Source::Llm;
+                if sw.task_plan {
+                    plan = Some(
+                        llm_plan.unwrap_or_else(|| DrivingPlan::label_future(ego.last_step(), &w)),
+                    );
+                }
+            }
+            Err(e) => {
+                reasons.push(format!("motion plan: {e}; embedded plan used"));
+                source = Source::Fallback;
+            }
+        }
+    }
     latencies.push((
         "motion_plan".to_string(),
         t_motion + t.elapsed().as_secs_f64(),
@@ -792,10 +1083,10 @@ pub async fn plan_frame(
         latencies,
         steps,
         notable,
-        llm_calls: 0,
-        prompt_tokens: 0,
-        completion_tokens: 0,
-        invalid_outputs: 0,
+        llm_calls: count.calls,
+        prompt_tokens: count.prompt,
+        completion_tokens: count.completion,
+        invalid_outputs: count.invalid,
         tool_calls,
         reasoner: reasoner.name(),
     }

@@ -45,8 +45,8 @@ pub struct EmbeddedParams {
     pub ego_width: f64,
     /// An object is in the path when its box is this close sideways to the ego's, metres.
     pub path_margin: f64,
-    /// Objects that enter the path within this many seconds are treated as standing
-    /// where they enter (crossing pedestrians, cut-ins).
+    /// Where objects will be up to this many seconds ahead counts as well (crossing
+    /// pedestrians, cut-ins), as long as the ego could reach that place by then.
     pub anticipation: f64,
     /// IDM: largest acceleration, m/s^2.
     pub idm_accel: f64,
@@ -73,13 +73,13 @@ impl Default for EmbeddedParams {
             accel_gain: 0.0,
             ego_length: 4.084,
             ego_width: 1.85,
-            path_margin: 0.4,
-            anticipation: 1.0,
-            idm_accel: 1.5,
-            idm_decel: 2.0,
-            idm_max_decel: 8.0,
-            idm_headway: 1.2,
-            idm_min_gap: 2.0,
+            path_margin: 0.3,
+            anticipation: 2.0,
+            idm_accel: 1.8,
+            idm_decel: 2.5,
+            idm_max_decel: 9.0,
+            idm_headway: 1.4,
+            idm_min_gap: 3.0,
         }
     }
 }
@@ -135,10 +135,6 @@ impl SeenObject {
         let w = f - i as f64;
         let (a, b) = (pt(i), pt(i + 1));
         Vec2::new(a.x + (b.x - a.x) * w, a.y + (b.y - a.y) * w)
-    }
-
-    fn is_pedestrian(&self) -> bool {
-        self.category.contains("pedestrian")
     }
 }
 
@@ -514,73 +510,69 @@ pub fn motion_plan(
         ego.speed()
     };
     let v_des = ego.speed().max(v_free_end).max(1.0);
-    let in_path = |q: Vec2, o: &SeenObject| {
-        (q.y - path.lateral_at(q.x)).abs() < p.ego_width / 2.0 + o.width / 2.0 + p.path_margin
+    // the object's extent across and along the path (path taken as straight here)
+    let extents = |o: &SeenObject| {
+        let (sn, cs) = o.yaw.sin_cos();
+        (
+            0.5 * (o.width * cs.abs() + o.length * sn.abs()),
+            0.5 * (o.length * cs.abs() + o.width * sn.abs()),
+        )
     };
-    // IDM rollout
+    let idm = |v: f64, gap: f64, vl: f64| {
+        let dv = v - vl;
+        let s_star = p.idm_min_gap
+            + (v * p.idm_headway + v * dv / (2.0 * (p.idm_accel * p.idm_decel).sqrt())).max(0.0);
+        p.idm_accel * (1.0 - (v / v_des).powi(4) - (s_star / gap.max(0.05)).powi(2))
+    };
+    // look-ahead offsets: now, then every 0.5 s up to `anticipation`
+    let mut look = vec![0.0];
+    let mut d = 0.5;
+    while d <= p.anticipation + 1e-9 {
+        look.push(d);
+        d += 0.5;
+    }
     let h = 0.05;
     let per = (DT / h).round() as usize;
     let (mut s, mut v) = (0.0_f64, ego.speed());
     let mut limited = [0.0; WAYPOINTS];
     let mut any_leader = false;
     let mut leader_id: Option<(u32, String)> = None;
-    let look = [0.0, 0.5 * p.anticipation, p.anticipation];
+    let hl = p.ego_length / 2.0;
     for (k, slot) in limited.iter_mut().enumerate() {
         for j in 0..per {
             let tau = (k * per + j) as f64 * h;
-            // nearest blocking object: (gap, its speed along the path, id)
-            let mut lead: Option<(f64, f64, u32, &str)> = None;
+            let mut a = p.idm_accel * (1.0 - (v / v_des).powi(4));
+            let mut worst: Option<(u32, &str)> = None;
             for o in objects {
-                for (li, d) in look.iter().enumerate() {
-                    if li > 0 && p.anticipation <= 0.0 {
-                        break;
-                    }
+                let (hwo, hlo) = extents(o);
+                for d in &look {
                     let q = o.at(tau + d);
-                    if !in_path(q, o) {
+                    if (q.y - path.lateral_at(q.x)).abs() > p.ego_width / 2.0 + p.path_margin + hwo
+                    {
                         continue;
                     }
-                    // standing where it enters when anticipated; moving with its speed now
-                    let (qx, vx) = if li == 0 {
-                        let q2 = o.at(tau + 0.1);
-                        (q.x, (q2.x - q.x) / 0.1)
-                    } else {
-                        (q.x, 0.0)
-                    };
-                    let gap = qx - s - (p.ego_length + o.length) / 2.0;
-                    // beside or behind the ego's front: not a leader
-                    if qx - s < p.ego_length / 2.0 {
+                    let gap = q.x - hlo - s - hl;
+                    if q.x <= s || gap > 80.0 || gap < -hl - hlo {
                         continue;
                     }
-                    if li > 0 && !o.is_pedestrian() && o.at(tau).x > s + 1.0 {
-                        // a vehicle ahead that will drift in: treat by its own motion only
-                        // when it is already in the path (li == 0)
+                    // a future position counts only while the ego could get there
+                    if *d > 0.0 && gap > v * d + 12.0 {
                         continue;
                     }
-                    if lead.is_none_or(|l| gap < l.0) {
-                        lead = Some((gap, vx, o.id, &o.category));
+                    let vl = ((o.at(tau + d + 0.1).x - q.x) / 0.1).max(0.0);
+                    any_leader = true;
+                    let acc = idm(v, gap, vl);
+                    if acc < a {
+                        a = acc;
+                        worst = Some((o.id, &o.category));
                     }
-                    break;
                 }
             }
-            let a = match lead {
-                Some((gap, vl, id, cat)) => {
-                    any_leader = true;
-                    let dv = v - vl;
-                    let s_star = p.idm_min_gap
-                        + (v * p.idm_headway + v * dv / (2.0 * (p.idm_accel * p.idm_decel).sqrt()))
-                            .max(0.0);
-                    let acc = if gap <= 0.1 {
-                        -p.idm_max_decel
-                    } else {
-                        p.idm_accel * (1.0 - (v / v_des).powi(4) - (s_star / gap).powi(2))
-                    };
-                    if acc < 0.0 && leader_id.is_none() {
-                        leader_id = Some((id, cat.to_string()));
-                    }
-                    acc
+            if let (Some((id, cat)), true) = (worst, a < 0.0) {
+                if leader_id.is_none() {
+                    leader_id = Some((id, cat.to_string()));
                 }
-                None => p.idm_accel * (1.0 - (v / v_des).powi(4)),
-            };
+            }
             let a = a.clamp(-p.idm_max_decel, p.idm_accel);
             v = (v + a * h).max(0.0);
             s += v * h;

@@ -21,6 +21,7 @@ pub mod chain;
 pub mod ego;
 pub mod embedded;
 pub mod motion;
+pub mod openai;
 pub mod output;
 pub mod plan;
 pub mod reflect;

@@ -111,8 +111,8 @@ fn schema() -> ParamSchema {
         .param(ParamSpec::new("limits.max_accel", 12.0).range_f64(0.5, 50.0))
         .param(ParamSpec::new("limits.max_lateral_jump", 2.5).range_f64(0.1, 20.0))
         .param(ParamSpec::new("embedded.experience_weight", 0.5).range_f64(0.0, 1.0))
-        .param(ParamSpec::new("embedded.headway", 1.2).range_f64(0.1, 5.0))
-        .param(ParamSpec::new("embedded.min_gap", 2.0).range_f64(0.0, 20.0))
+        .param(ParamSpec::new("embedded.headway", 1.4).range_f64(0.1, 5.0))
+        .param(ParamSpec::new("embedded.min_gap", 3.0).range_f64(0.0, 20.0))
 }
 
 fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {

@@ -27,7 +27,11 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
     let frames = support::replay::load(&bag);
     assert!(frames.len() > 50, "only {} keyframes", frames.len());
     let registry = ToolRegistry::new(ToolParams::default());
-    let cfg = ChainConfig::default();
+    // tuning knob: PLANNER_EMBEDDED_JSON='{"anticipation": 2.0}' overrides EmbeddedParams
+    let mut cfg = ChainConfig::default();
+    if let Ok(j) = std::env::var("PLANNER_EMBEDDED_JSON") {
+        cfg.embedded = serde_json::from_str(&j).expect("PLANNER_EMBEDDED_JSON is EmbeddedParams");
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_time()
         .build()
