@@ -74,6 +74,11 @@ pub struct DemoArgs {
     /// Seconds the player waits for each keyframe's PlanResult before moving on.
     #[arg(long, default_value_t = 30.0)]
     pub lockstep_timeout: f64,
+    /// How long the planner waits for the rest of a keyframe after its first part (ms).
+    /// Lockstep replay sends nothing new meanwhile, so a long wait costs nothing and
+    /// keeps a loaded machine from planning on half a keyframe.
+    #[arg(long, default_value_t = 5000)]
+    pub keyframe_wait_ms: u64,
     /// Seconds to wait for the graph to come up before replaying anyway.
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout: f64,
@@ -488,7 +493,10 @@ fn run_worker(
 
 /// The `-p` rules the demo gives the planner (and the user's own).
 fn planner_rules(args: &DemoArgs) -> Vec<String> {
-    let mut rules = vec![format!("planner:reasoner:={}", args.reasoner)];
+    let mut rules = vec![
+        format!("planner:reasoner:={}", args.reasoner),
+        format!("planner:sync.wait_ms:={}", args.keyframe_wait_ms),
+    ];
     if let Some(url) = &args.llm_base_url {
         rules.push(format!("planner:llm.base_url:={url}"));
     }
@@ -603,6 +611,7 @@ mod tests {
             bin_dir: None,
             params_dir: "params".into(),
             lockstep_timeout: 1.0,
+            keyframe_wait_ms: 700,
             startup_timeout: 1.0,
             plot: false,
             memory_store: "m".into(),
@@ -612,6 +621,7 @@ mod tests {
             planner_rules(&args),
             vec![
                 "planner:reasoner:=openai",
+                "planner:sync.wait_ms:=700",
                 "planner:llm.base_url:=http://127.0.0.1:8080/v1",
                 "planner:llm.model:=m",
                 "tool_server:ring_size:=5"
