@@ -15,6 +15,7 @@ use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNod
 use agent_driver_tool_server::{
     handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing, Lookup,
 };
+use agent_driver_tools::params::RangeFilter;
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use anyhow::Context as _;
@@ -143,6 +144,14 @@ async fn main() -> anyhow::Result<()> {
                         .range_i64(0, 5000)
                         .description("how long a call waits for its frame's parts to arrive"),
                 )
+                .param(ParamSpec::new("leading_half_width", 3.0).range_f64(0.1, 50.0))
+                .param(ParamSpec::new("leading_length", 10.0).range_f64(0.5, 200.0))
+                .param(ParamSpec::new("front_half_width", 5.0).range_f64(0.1, 50.0))
+                .param(ParamSpec::new("front_length", 20.0).range_f64(0.5, 200.0))
+                .param(
+                    ParamSpec::new("range_filter", "any_waypoint")
+                        .one_of(&["any_waypoint", "current_position"]),
+                )
                 .param(ParamSpec::new("surrounding_half_size", 10.0).range_f64(0.5, 100.0))
                 .param(ParamSpec::new("grid_offset_cells", 0.0).range_f64(0.0, 0.99))
                 .param(ParamSpec::new("max_locations", 50_i64).range_i64(1, 1000))
@@ -152,8 +161,18 @@ async fn main() -> anyhow::Result<()> {
         .build()
         .context("cannot start tool_server")?;
     let frame: String = node.param("text_frame")?;
+    let range_filter: String = node.param("range_filter")?;
     let mut params = ToolParams {
         text_frame: TextFrame::parse(&frame).unwrap_or_default(),
+        leading_half_width: node.param("leading_half_width")?,
+        leading_length: node.param("leading_length")?,
+        front_half_width: node.param("front_half_width")?,
+        front_length: node.param("front_length")?,
+        range_filter: if range_filter == "current_position" {
+            RangeFilter::CurrentPosition
+        } else {
+            RangeFilter::AnyWaypoint
+        },
         surrounding_half_size: node.param("surrounding_half_size")?,
         grid_offset_cells: node.param("grid_offset_cells")?,
         max_locations: node.param::<i64>("max_locations")? as usize,
