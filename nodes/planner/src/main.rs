@@ -338,9 +338,13 @@ async fn main() -> anyhow::Result<()> {
     }
     {
         let tracker = tracker.clone();
+        let insert = insert.clone();
         spawn_sub::<AccelWithCovarianceStamped>(&node, "/localization/acceleration", move |m| {
             let l = &m.accel.accel.linear;
-            lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), Vec2::new(l.x, l.y));
+            let a = Vec2::new(l.x, l.y);
+            // noted before the keyframe can be released by it
+            lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), a);
+            insert(Part::Acceleration(m.header.stamp.clone(), a));
         })?;
     }
     {

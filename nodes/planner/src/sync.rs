@@ -29,6 +29,10 @@ pub enum Part {
     Occupancy(Box<WorldOccupancy>),
     /// `/agent_driver/world/map`.
     Map(Box<WorldMap>),
+    /// `/localization/acceleration` (its stamp and the linear acceleration in
+    /// `base_link`). Optional: a keyframe waits for it only once the topic has been seen,
+    /// so replays do not plan before the ego state they key the memory with is known.
+    Acceleration(Time, agent_driver_tools::frame::Vec2),
 }
 
 impl Part {
@@ -41,6 +45,7 @@ impl Part {
             Part::Predictions(_) => 3,
             Part::Occupancy(_) => 4,
             Part::Map(_) => 5,
+            Part::Acceleration(..) => ACCELERATION_SLOT,
         }
     }
 
@@ -53,19 +58,24 @@ impl Part {
             Part::Predictions(m) => &m.header.stamp,
             Part::Occupancy(m) => &m.header.stamp,
             Part::Map(m) => &m.header.stamp,
+            Part::Acceleration(t, _) => t,
         }
     }
 }
 
-/// Names of the six slots, as `missing` lists them.
-pub const PART_NAMES: [&str; 6] = [
+/// Names of the slots, as `missing` lists them.
+pub const PART_NAMES: [&str; 7] = [
     "odometry",
     "mission_goal",
     "detections",
     "predictions",
     "occupancy",
     "map",
+    "acceleration",
 ];
+
+/// The slot of the optional acceleration part.
+const ACCELERATION_SLOT: usize = 6;
 
 /// Stamp in ns.
 pub fn stamp_ns(t: &Time) -> i64 {
@@ -81,7 +91,8 @@ struct Pending {
     predictions: Option<WorldPredictions>,
     occupancy: Option<WorldOccupancy>,
     map: Option<WorldMap>,
-    have: [bool; 6],
+    acceleration: Option<agent_driver_tools::frame::Vec2>,
+    have: [bool; 7],
 }
 
 /// A keyframe ready to plan.
@@ -95,6 +106,8 @@ pub struct Keyframe {
     pub odometry: Option<Odometry>,
     /// The mission goal command of this stamp, if it came.
     pub goal: Option<u8>,
+    /// The measured acceleration of this stamp (`base_link`), if it came.
+    pub acceleration: Option<agent_driver_tools::frame::Vec2>,
     /// The tool frame from the world messages that came.
     pub frame: Frame,
     /// Parts that had not arrived when the keyframe was released (see [`PART_NAMES`]).
@@ -126,6 +139,8 @@ pub struct Assembler {
     pending: BTreeMap<i64, Pending>,
     released: VecDeque<i64>,
     stats: SyncStats,
+    /// Whether an acceleration part has ever come (then every keyframe waits for one).
+    expect_acceleration: bool,
 }
 
 impl Assembler {
@@ -138,6 +153,7 @@ impl Assembler {
             pending: BTreeMap::new(),
             released: VecDeque::new(),
             stats: SyncStats::default(),
+            expect_acceleration: false,
         }
     }
 
@@ -164,6 +180,10 @@ impl Assembler {
             Part::Predictions(m) => p.predictions = Some(*m),
             Part::Occupancy(m) => p.occupancy = Some(*m),
             Part::Map(m) => p.map = Some(*m),
+            Part::Acceleration(_, a) => {
+                p.acceleration = Some(a);
+                self.expect_acceleration = true;
+            }
         }
         true
     }
@@ -183,7 +203,7 @@ impl Assembler {
             .pending
             .iter()
             .filter(|(_, p)| {
-                p.have.iter().all(|h| *h) || p.first_seen.is_some_and(|t| now >= t + self.wait)
+                self.is_complete(p) || p.first_seen.is_some_and(|t| now >= t + self.wait)
             })
             .map(|(k, _)| *k)
             .collect();
@@ -205,16 +225,24 @@ impl Assembler {
             .collect()
     }
 
+    /// All required parts there (acceleration only once the topic has been seen).
+    fn is_complete(&self, p: &Pending) -> bool {
+        p.have[..ACCELERATION_SLOT].iter().all(|h| *h)
+            && (!self.expect_acceleration || p.have[ACCELERATION_SLOT])
+    }
+
     fn release(&mut self, key: i64, p: Pending, now: Instant) -> Keyframe {
         self.released.push_back(key);
         while self.released.len() > 256 {
             self.released.pop_front();
         }
+        let expect_acceleration = self.expect_acceleration;
         let missing: Vec<&'static str> = PART_NAMES
             .iter()
             .zip(p.have)
-            .filter(|(_, h)| !h)
-            .map(|(n, _)| *n)
+            .enumerate()
+            .filter(|(i, (_, h))| !h && (*i != ACCELERATION_SLOT || expect_acceleration))
+            .map(|(_, (n, _))| *n)
             .collect();
         if missing.is_empty() {
             self.stats.complete += 1;
@@ -235,6 +263,7 @@ impl Assembler {
             stamp_ns: key,
             odometry: p.odometry,
             goal: p.goal.map(|g| g.command),
+            acceleration: p.acceleration,
             frame,
             missing,
             problems,
@@ -296,6 +325,50 @@ mod tests {
         // a part after the release is late
         assert!(!a.insert(det(5), t0));
         assert_eq!(a.stats().late_parts, 1);
+    }
+
+    fn accel(sec: i32, x: f64) -> Part {
+        Part::Acceleration(
+            Time { sec, nanosec: 0 },
+            agent_driver_tools::frame::Vec2::new(x, 0.0),
+        )
+    }
+
+    #[test]
+    fn once_acceleration_is_seen_keyframes_wait_for_it() {
+        let t0 = Instant::now();
+        let mut a = Assembler::new(Duration::from_millis(300), 8);
+        // before any acceleration: six parts complete a keyframe
+        for p in all(1) {
+            a.insert(p, t0);
+        }
+        let k = a.poll(t0);
+        assert_eq!(k.len(), 1);
+        assert!(k[0].missing.is_empty());
+        assert_eq!(k[0].acceleration, None);
+        // the topic shows up: the next keyframe is held until its acceleration comes
+        a.insert(accel(2, -1.5), t0);
+        assert!(a.poll(t0).is_empty());
+        for p in all(2) {
+            a.insert(p, t0);
+        }
+        let k = a.poll(t0);
+        assert_eq!(k.len(), 1);
+        assert_eq!(k[0].acceleration.map(|v| v.x), Some(-1.5));
+        for p in all(3) {
+            a.insert(p, t0);
+        }
+        assert!(a.poll(t0 + Duration::from_millis(299)).is_empty());
+        a.insert(accel(3, 0.25), t0 + Duration::from_millis(100));
+        let k = a.poll(t0 + Duration::from_millis(100));
+        assert_eq!(k.len(), 1);
+        assert!(k[0].missing.is_empty());
+        // and names it when it never comes
+        for p in all(4) {
+            a.insert(p, t0);
+        }
+        let k = a.poll(t0 + Duration::from_millis(300));
+        assert_eq!(k[0].missing, vec!["acceleration"]);
     }
 
     #[test]
