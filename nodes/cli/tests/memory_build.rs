@@ -99,7 +99,11 @@ fn a_truncated_bag_gives_what_could_be_read() {
     assert!(o.status.success(), "{stderr}");
     assert!(stderr.contains("warning"), "{stderr}");
     let store = ExperienceStore::open(&out, OpenOptions::default()).unwrap();
-    assert!(store.len() > 10 && store.len() < keyframes(&src), "{}", store.len());
+    assert!(
+        store.len() > 10 && store.len() < keyframes(&src),
+        "{}",
+        store.len()
+    );
 }
 
 #[test]
