@@ -79,6 +79,11 @@ pub struct DemoArgs {
     /// keeps a loaded machine from planning on half a keyframe.
     #[arg(long, default_value_t = 5000)]
     pub keyframe_wait_ms: u64,
+    /// Timeout of one CallTool / QueryMemory call of the planner (ms); the tool and
+    /// memory stage deadlines get 4x and 2x that. Generous for the same reason: on a
+    /// loaded machine a slow answer must not turn into a fallback plan.
+    #[arg(long, default_value_t = 5000)]
+    pub service_timeout_ms: u64,
     /// Seconds to wait for the graph to come up before replaying anyway.
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout: f64,
@@ -496,6 +501,22 @@ fn planner_rules(args: &DemoArgs) -> Vec<String> {
     let mut rules = vec![
         format!("planner:reasoner:={}", args.reasoner),
         format!("planner:sync.wait_ms:={}", args.keyframe_wait_ms),
+        format!(
+            "planner:services.call_timeout_ms:={}",
+            args.service_timeout_ms
+        ),
+        format!(
+            "planner:services.memory_timeout_ms:={}",
+            args.service_timeout_ms
+        ),
+        format!(
+            "planner:deadlines.tools_ms:={}",
+            4 * args.service_timeout_ms
+        ),
+        format!(
+            "planner:deadlines.memory_ms:={}",
+            2 * args.service_timeout_ms
+        ),
     ];
     if let Some(url) = &args.llm_base_url {
         rules.push(format!("planner:llm.base_url:={url}"));
@@ -612,6 +633,7 @@ mod tests {
             params_dir: "params".into(),
             lockstep_timeout: 1.0,
             keyframe_wait_ms: 700,
+            service_timeout_ms: 900,
             startup_timeout: 1.0,
             plot: false,
             memory_store: "m".into(),
@@ -622,6 +644,10 @@ mod tests {
             vec![
                 "planner:reasoner:=openai",
                 "planner:sync.wait_ms:=700",
+                "planner:services.call_timeout_ms:=900",
+                "planner:services.memory_timeout_ms:=900",
+                "planner:deadlines.tools_ms:=3600",
+                "planner:deadlines.memory_ms:=1800",
                 "planner:llm.base_url:=http://127.0.0.1:8080/v1",
                 "planner:llm.model:=m",
                 "tool_server:ring_size:=5"
