@@ -39,6 +39,7 @@ pub mod rerank;
 pub mod search;
 pub mod service;
 pub mod store;
+pub mod synthetic;
 
 pub use build::{build_store, read_jsonl, BuildOptions, JsonlError};
 pub use commonsense::{Commonsense, CommonsenseError, RuleSet};

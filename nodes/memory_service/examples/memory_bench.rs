@@ -14,80 +14,14 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use agent_driver_interfaces::agent_driver_msgs::srv::{QueryMemory, QueryMemoryRequest};
-use agent_driver_memory::{build_store, BuildOptions, ExperienceKey, ExperienceRecord, Waypoint};
+use agent_driver_memory::synthetic::{synthetic_key, synthetic_record, SyntheticRng};
+use agent_driver_memory::{build_store, BuildOptions, ExperienceRecord};
 use agent_driver_runtime::{RosArgs, RosNode};
 use anyhow::{bail, Context as _};
 
-/// xorshift64*: deterministic, no dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn unit(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
-
-/// A key shaped like the reference's: speeds up to 14 m/s, one-hot goal, 2 s history.
-fn key(rng: &mut Rng) -> ExperienceKey {
-    let v = rng.range(0.0, 14.0);
-    let ego = vec![
-        rng.range(-0.2, 0.2),
-        v * 0.5,
-        rng.range(-0.3, 0.3),
-        rng.range(-0.5, 0.5),
-        rng.range(-2.0, 2.0),
-        rng.range(-0.5, 0.5),
-        rng.range(-1.0, 1.0),
-        v * 0.5,
-        rng.range(-0.05, 0.05),
-    ];
-    let mut goal = vec![0.0; 3];
-    goal[(rng.unit() * 3.0) as usize % 3] = 1.0;
-    let mut history = Vec::with_capacity(10);
-    for i in (1..=4).rev() {
-        history.push(rng.range(-0.3, 0.3));
-        history.push(-(i as f64) * 0.5 * v);
-    }
-    history.extend([0.0, 0.0]);
-    ExperienceKey { ego, goal, history }
-}
-
-fn record(rng: &mut Rng, i: usize) -> ExperienceRecord {
-    let description = format!(
-        "Ego States:\n - Velocity (vx,vy): ({:.2},{:.2})\n - Heading Angular Velocity: {:.2}\n\
-         Perception: {} objects nearby; leading vehicle {:.1} m ahead in the ego lane. {}",
-        rng.range(-0.2, 0.2),
-        rng.range(0.0, 7.0),
-        rng.range(-0.3, 0.3),
-        i % 17,
-        rng.range(5.0, 40.0),
-        "Object summary text. ".repeat(24)
-    );
-    ExperienceRecord {
-        key: key(rng),
-        description,
-        driving_plan: "MOVE FORWARD WITH A CONSTANT SPEED".into(),
-        trajectory: (1..=6)
-            .map(|t| Waypoint {
-                x: rng.range(-0.5, 0.5),
-                y: t as f64 * 2.0,
-                z: 0.0,
-            })
-            .collect(),
-        source_bag: "synthetic.mcap".into(),
-        source_stamp_ns: i as i64 * 500_000_000,
-    }
-}
-
 fn build(path: PathBuf, n: usize) -> anyhow::Result<()> {
-    let mut rng = Rng(20240322);
-    let records: Vec<ExperienceRecord> = (0..n).map(|i| record(&mut rng, i)).collect();
+    let mut rng = SyntheticRng(20240322);
+    let records: Vec<ExperienceRecord> = (0..n).map(|i| synthetic_record(&mut rng, i)).collect();
     let text: usize = records.iter().map(|r| r.description.len()).sum();
     let t = Instant::now();
     build_store(
@@ -119,9 +53,9 @@ async fn query(calls: usize) -> anyhow::Result<()> {
         .context("cannot start the client node")?;
     let client = node.service_client::<QueryMemory>("/agent_driver/memory/query")?;
     client.wait_for_service(Duration::from_secs(20)).await?;
-    let mut rng = Rng(7);
+    let mut rng = SyntheticRng(7);
     let mut requests = (0..calls + 20).map(|_| {
-        let k = key(&mut rng);
+        let k = synthetic_key(&mut rng);
         QueryMemoryRequest {
             context: "Ego at 6 m/s, two cars ahead.".into(),
             ego_state: k.ego,
