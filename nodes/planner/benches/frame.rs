@@ -5,27 +5,21 @@
 //!
 //! `cargo bench -p agent_driver_planner --bench frame`; the figure goes in docs/planner.md.
 
-#[path = "../tests/support/replay.rs"]
-#[allow(dead_code)]
-mod replay;
-
 use std::hint::black_box;
 use std::path::Path;
 
-use agent_driver_memory::{
-    Commonsense, ExperienceRecord, ExperienceStore, Memory, MemoryConfig, OpenOptions, Waypoint,
-};
+use agent_driver_memory::{Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions};
 use agent_driver_planner::access::{LocalMemory, LocalTools};
 use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
-use agent_driver_planner::embedded::EmbeddedParams;
-use agent_driver_planner::{describe_keyframe, DrivingPlan};
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn bench(c: &mut Criterion) {
     let bag = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/val");
-    let frames = replay::load(&bag);
-    let tools = ToolParams::default();
+    let keyframes = agent_driver_replay::read_bag(&bag).expect("read bags/val");
+    let records =
+        agent_driver_replay::experience_records(&bag, &keyframes, &mut Default::default());
+    let frames = keyframes.frames;
     // an experience store from the bag's own keyframes (the memory builder's recipe)
     let dir = tempfile::tempdir().unwrap();
     let store = ExperienceStore::open(
@@ -36,29 +30,6 @@ fn bench(c: &mut Criterion) {
         },
     )
     .unwrap();
-    let records: Vec<ExperienceRecord> = frames
-        .iter()
-        .filter_map(|f| {
-            let fut = f.future?;
-            let (key, description) =
-                describe_keyframe(&f.ego, &f.frame, &tools, &EmbeddedParams::default());
-            Some(ExperienceRecord {
-                key,
-                description,
-                driving_plan: DrivingPlan::label_future(f.ego.last_step(), &fut).reference_label(),
-                trajectory: fut
-                    .iter()
-                    .map(|p| Waypoint {
-                        x: p.x,
-                        y: p.y,
-                        z: 0.0,
-                    })
-                    .collect(),
-                source_bag: "val".into(),
-                source_stamp_ns: f.stamp_ns,
-            })
-        })
-        .collect();
     store.insert_many(&records).unwrap();
     let rules = Commonsense::load_dir(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../params/commonsense"),
@@ -74,7 +45,7 @@ fn bench(c: &mut Criterion) {
         },
     )
     .unwrap();
-    let registry = ToolRegistry::new(tools);
+    let registry = ToolRegistry::new(ToolParams::default());
     let cfg = ChainConfig::default();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_time()

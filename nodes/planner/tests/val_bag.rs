@@ -2,8 +2,6 @@
 //! against the bag's ground truth: it must beat the constant-velocity plan on L2 and not
 //! collide more often. Prints both metric rows (`--nocapture`) for tuning.
 
-mod support;
-
 use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
 use agent_driver_eval::{aggregate, score_baseline, score_plans, Baseline, Metrics};
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
@@ -23,8 +21,10 @@ fn row(name: &str, m: &Metrics) -> String {
 
 #[test]
 fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
-    let bag = support::replay::val_bag();
-    let frames = support::replay::load(&bag);
+    let bag = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/val");
+    let frames = agent_driver_replay::read_bag(&bag)
+        .expect("read bags/val")
+        .frames;
     assert!(frames.len() > 50, "only {} keyframes", frames.len());
     let registry = ToolRegistry::new(ToolParams::default());
     // tuning knob: PLANNER_EMBEDDED_JSON='{"anticipation": 2.0}' overrides EmbeddedParams
