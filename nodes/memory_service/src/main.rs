@@ -14,12 +14,12 @@ use std::time::{Duration, Instant};
 use agent_driver_interfaces::agent_driver_msgs::srv::{
     AddExperience, AddExperienceResponse, QueryMemory,
 };
-use agent_driver_llm::{LlmClient, LlmConfig};
+use agent_driver_llm::LlmClient;
 use agent_driver_memory::{
     Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions, SearchConfig, SearchWeights,
     DEFAULT_HISTORY_DIM,
 };
-use agent_driver_runtime::{logging, ParamSchema, ParamSpec, ParamValue, RosArgs, RosNode};
+use agent_driver_runtime::{llm_params, logging, ParamSchema, ParamSpec, RosArgs, RosNode};
 use anyhow::{bail, Context as _};
 
 /// The query service.
@@ -28,8 +28,7 @@ const QUERY_SERVICE: &str = "/agent_driver/memory/query";
 const ADD_SERVICE: &str = "/agent_driver/memory/add_experience";
 
 fn schema() -> ParamSchema {
-    let llm = LlmConfig::default();
-    ParamSchema::new()
+    let schema = ParamSchema::new()
         .param(
             ParamSpec::new("store_path", "memory/experience.sqlite")
                 .read_only()
@@ -93,30 +92,12 @@ fn schema() -> ParamSchema {
                 .range_f64(0.01, 600.0)
                 .read_only()
                 .description("deadline of one re-ranking call, seconds"),
-        )
-        .param(ParamSpec::new("llm.base_url", llm.base_url.as_str()).read_only())
-        .param(ParamSpec::new("llm.model", "").read_only())
-        .param(ParamSpec::new("llm.api_key_env", "").read_only())
-        .param(ParamSpec::new("llm.flavor", "auto").read_only())
-        .param(ParamSpec::new("llm.request_timeout_s", llm.request_timeout_s).read_only())
-        .param(ParamSpec::new("llm.deadline_s", llm.deadline_s).read_only())
-        .param(ParamSpec::new("llm.max_retries", i64::from(llm.max_retries)).read_only())
-        .param(ParamSpec::new("llm.backoff_initial_s", llm.backoff_initial_s).read_only())
-        .param(ParamSpec::new("llm.backoff_max_s", llm.backoff_max_s).read_only())
-        .param(ParamSpec::new("llm.max_concurrency", i64::from(llm.max_concurrency)).read_only())
+        );
+    llm_params::declare(schema, "llm")
 }
 
 fn llm_client(node: &RosNode) -> anyhow::Result<LlmClient> {
-    let cfg = LlmConfig::from_params("llm", |name| {
-        Some(match node.params().value(name)? {
-            ParamValue::Bool(b) => agent_driver_llm::ParamValue::Bool(b),
-            ParamValue::Integer(i) => agent_driver_llm::ParamValue::Integer(i),
-            ParamValue::Double(d) => agent_driver_llm::ParamValue::Double(d),
-            ParamValue::String(s) => agent_driver_llm::ParamValue::String(s),
-            _ => return None,
-        })
-    })?;
-    Ok(LlmClient::new(cfg)?)
+    Ok(llm_params::client(node, "llm")?)
 }
 
 fn memory_config(node: &RosNode) -> anyhow::Result<MemoryConfig> {

@@ -13,6 +13,7 @@ use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::{num, TextFrame};
 use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
 use crate::access::{AccessError, LocalTools, MemoryAccess, ToolAccess, ToolReply};
 use crate::ego::EgoState;
@@ -25,8 +26,9 @@ use crate::motion::{
     WAYPOINTS,
 };
 use crate::openai::{
-    motion_prompt, reasoning_prompt, repair_prompt, split_reasoning, system_prompt, tool_prompt,
-    Exchange, OpenAiReasoner,
+    is_yes, module_function_prompt, module_question, motion_prompt, reasoning_prompt,
+    repair_prompt, split_reasoning, system_prompt, tool_prompt, tool_retry_prompt, Exchange,
+    OpenAiReasoner, ToolProtocol,
 };
 use crate::plan::DrivingPlan;
 use crate::reflect::{reflect, ReflectionParams};
@@ -143,10 +145,16 @@ struct LlmCount {
 }
 
 impl LlmCount {
-    fn add(&mut self, x: &Exchange) {
+    /// Counts a call, failed ones too (they reached, or tried to reach, the server).
+    fn record(
+        &mut self,
+        x: Result<Exchange, agent_driver_llm::LlmError>,
+    ) -> Result<Exchange, String> {
         self.calls += 1;
+        let x = x.map_err(|e| format!("LLM call failed: {e}"))?;
         self.prompt += x.prompt_tokens;
         self.completion += x.completion_tokens;
+        Ok(x)
     }
 }
 
@@ -201,11 +209,8 @@ async fn ask_valid<T>(
         if left.is_zero() {
             return Err("stage deadline passed".into());
         }
-        let x = r
-            .call(messages.clone(), Vec::new(), motion, left)
-            .await
-            .map_err(|e| format!("LLM call failed: {e}"))?;
-        count.add(&x);
+        let x = r.call(messages.clone(), Vec::new(), motion, left).await;
+        let x = count.record(x)?;
         trace_exchange(stage, &messages[recorded..], &x, steps);
         recorded = messages.len();
         match parse(&x.text) {
@@ -226,7 +231,152 @@ async fn ask_valid<T>(
     }
 }
 
-/// The LLM tool stage: one call offering every schema, its calls executed.
+/// Records the system and user messages from `from` on (replies and tool results are
+/// recorded where they happen) and returns the new mark.
+fn trace_prompts(
+    stage: &str,
+    messages: &[Message],
+    from: usize,
+    steps: &mut Vec<TraceStep>,
+) -> usize {
+    for m in &messages[from.min(messages.len())..] {
+        let role = match m.role {
+            agent_driver_llm::Role::System => "system",
+            agent_driver_llm::Role::User => "user",
+            _ => continue,
+        };
+        steps.push(TraceStep {
+            stage: stage.into(),
+            role: role.into(),
+            text: m.content.clone().unwrap_or_default(),
+            ok: true,
+            ..TraceStep::default()
+        });
+    }
+    messages.len()
+}
+
+/// Records an LLM reply.
+fn trace_reply(stage: &str, x: &Exchange, steps: &mut Vec<TraceStep>) {
+    trace_exchange(stage, &[], x, steps);
+}
+
+/// The tool conversation of one frame.
+struct ToolTalk<'r, 'c, 'd> {
+    r: &'r OpenAiReasoner,
+    stamp: &'r Time,
+    caller: &'c mut ToolCaller<'d>,
+    messages: Vec<Message>,
+    recorded: usize,
+    /// Tool calls still allowed this frame.
+    budget: usize,
+    /// JSON results of the calls that worked.
+    results: Vec<Value>,
+    texts: Vec<String>,
+}
+
+impl ToolTalk<'_, '_, '_> {
+    /// One LLM call offering `tools`; its tool calls are executed and their results (or
+    /// errors) appended to the conversation. Returns the reply and whether a call failed.
+    async fn round(
+        &mut self,
+        tools: Vec<Tool>,
+        count: &mut LlmCount,
+        steps: &mut Vec<TraceStep>,
+    ) -> Result<(Exchange, bool), String> {
+        self.recorded = trace_prompts("tools", &self.messages, self.recorded, steps);
+        let left = self
+            .caller
+            .deadline
+            .saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err("tool stage deadline passed".into());
+        }
+        let x = self.r.call(self.messages.clone(), tools, false, left).await;
+        let x = count.record(x)?;
+        trace_reply("tools", &x, steps);
+        let calls: Vec<agent_driver_llm::ToolCall> = x
+            .calls
+            .iter()
+            .map(|(id, name, arguments)| agent_driver_llm::ToolCall {
+                id: id.clone(),
+                name: name.clone(),
+                arguments: arguments.clone(),
+            })
+            .collect();
+        if calls.is_empty() {
+            self.messages.push(Message::assistant(x.text.clone()));
+            self.recorded = self.messages.len();
+            return Ok((x, false));
+        }
+        let content = (!x.text.is_empty()).then(|| x.text.clone());
+        self.messages
+            .push(Message::assistant_tool_calls(content, calls.clone()));
+        let mut failed = false;
+        for c in &calls {
+            let result = if self.budget == 0 {
+                failed = true;
+                format!(
+                    "error: not executed: at most {} tool calls per frame",
+                    self.r.settings.max_tool_calls
+                )
+            } else {
+                self.budget -= 1;
+                match self
+                    .caller
+                    .call_any(self.stamp, &c.name, &c.arguments, steps)
+                    .await
+                {
+                    Some(reply) if reply.ok => {
+                        self.texts.push(reply.text.clone());
+                        let text = reply.text.clone();
+                        self.results.push(reply.json);
+                        text
+                    }
+                    Some(reply) => {
+                        failed = true;
+                        format!("error: {}", reply.error)
+                    }
+                    None => {
+                        failed = true;
+                        "error: the tool library is unreachable".to_string()
+                    }
+                }
+            };
+            self.messages
+                .push(Message::tool_result(c.id.clone(), result));
+        }
+        self.recorded = self.messages.len();
+        Ok((x, failed))
+    }
+}
+
+/// Tool schemas of `module` (all when `None`), from the service or its fallback.
+async fn schemas_of(
+    services: &Services<'_>,
+    module: Option<agent_driver_tools::Module>,
+    deadline: Instant,
+) -> Result<Vec<Tool>, String> {
+    let left = deadline.saturating_duration_since(Instant::now());
+    let schemas = match with_deadline(left, services.tools.list_tools(module)).await {
+        Ok(s) => s,
+        Err(e) => match services.tools_fallback {
+            Some(fb) => fb
+                .list_tools(module)
+                .await
+                .map_err(|e2| format!("no tool schemas: {e}; {e2}"))?,
+            None => return Err(format!("no tool schemas: {e}")),
+        },
+    };
+    Ok(schemas
+        .iter()
+        .filter_map(|v| Tool::from_openai_json(v).ok())
+        .collect())
+}
+
+/// The LLM tool stage. All at once: one call offering every schema, and one follow-up
+/// (from the frame's repair budget) when a call failed, its error fed back. Per module:
+/// the reference's YES/NO question and function round per module.
 #[allow(clippy::too_many_arguments)]
 async fn llm_tools(
     r: &OpenAiReasoner,
@@ -238,55 +388,65 @@ async fn llm_tools(
     count: &mut LlmCount,
     steps: &mut Vec<TraceStep>,
 ) -> Result<Perception, String> {
-    let left = caller.deadline.saturating_duration_since(Instant::now());
-    let schemas = match with_deadline(left, services.tools.list_tools(None)).await {
-        Ok(s) => s,
-        Err(e) => match services.tools_fallback {
-            Some(fb) => fb
-                .list_tools(None)
-                .await
-                .map_err(|e2| format!("no tool schemas: {e}; {e2}"))?,
-            None => return Err(format!("no tool schemas: {e}")),
-        },
+    let deadline = caller.deadline;
+    let mut talk = ToolTalk {
+        r,
+        stamp,
+        caller,
+        messages: vec![Message::system(format!(
+            "{}\n{ego_prompt}",
+            system_prompt(tf)
+        ))],
+        recorded: 0,
+        budget: r.settings.max_tool_calls,
+        results: Vec::new(),
+        texts: Vec::new(),
     };
-    let tools: Vec<Tool> = schemas
-        .iter()
-        .filter_map(|v| Tool::from_openai_json(v).ok())
-        .collect();
-    let messages = vec![
-        Message::system(format!("{}\n{ego_prompt}", system_prompt(tf))),
-        Message::user(tool_prompt(r.settings.max_tool_calls)),
-    ];
-    let left = caller.deadline.saturating_duration_since(Instant::now());
-    let x = r
-        .call(messages.clone(), tools, false, left)
-        .await
-        .map_err(|e| format!("LLM call failed: {e}"))?;
-    count.add(&x);
-    trace_exchange("tools", &messages, &x, steps);
-    let mut out = Perception::default();
-    let mut texts = Vec::new();
-    let mut results = Vec::new();
-    for (_, name, args) in x.calls.iter().take(r.settings.max_tool_calls) {
-        if let Some(reply) = caller.call(stamp, name, args, steps).await {
-            texts.push(reply.text.clone());
-            results.push(reply.json);
+    match r.settings.protocol {
+        ToolProtocol::AllAtOnce => {
+            let tools = schemas_of(services, None, deadline).await?;
+            talk.messages
+                .push(Message::user(tool_prompt(r.settings.max_tool_calls)));
+            let (_, failed) = talk.round(tools.clone(), count, steps).await?;
+            if failed && talk.budget > 0 && count.repairs_left > 0 {
+                count.repairs_left -= 1;
+                talk.messages.push(Message::user(tool_retry_prompt()));
+                // a failing follow-up keeps what the first round gathered
+                if let Err(e) = talk.round(tools, count, steps).await {
+                    steps.push(TraceStep::note("tools", format!("follow-up failed: {e}")));
+                }
+            }
+        }
+        ToolProtocol::PerModule => {
+            for module in agent_driver_tools::Module::ALL {
+                talk.messages.push(Message::user(module_question(module)));
+                let (x, _) = talk.round(Vec::new(), count, steps).await?;
+                if !is_yes(&x.text) {
+                    continue;
+                }
+                let tools = schemas_of(services, Some(module), deadline).await?;
+                let names: Vec<String> = tools.iter().map(|t| t.name.clone()).collect();
+                talk.messages
+                    .push(Message::user(module_function_prompt(module, &names)));
+                talk.round(tools, count, steps).await?;
+            }
         }
     }
-    for j in &results {
+    let mut out = Perception::default();
+    for j in &talk.results {
         for o in objects_from_json(j, tf) {
             if !out.objects.iter().any(|e| e.id == o.id) {
                 out.objects.push(o);
             }
         }
     }
-    for j in &results {
+    for j in &talk.results {
         attach_predictions(&mut out.objects, j, tf);
     }
-    out.text = if texts.is_empty() {
+    out.text = if talk.texts.is_empty() {
         String::new()
     } else {
-        format!("*****Perception Results:*****\n{}\n", texts.join("\n"))
+        format!("*****Perception Results:*****\n{}\n", talk.texts.join("\n"))
     };
     Ok(out)
 }
@@ -438,7 +598,21 @@ struct ToolCaller<'a> {
 }
 
 impl ToolCaller<'_> {
+    /// A call whose reply worked.
     async fn call(
+        &mut self,
+        stamp: &Time,
+        name: &str,
+        args: &str,
+        steps: &mut Vec<TraceStep>,
+    ) -> Option<ToolReply> {
+        self.call_any(stamp, name, args, steps)
+            .await
+            .filter(|r| r.ok)
+    }
+
+    /// A call, its reply whether it worked or not (`None`: nothing could answer).
+    async fn call_any(
         &mut self,
         stamp: &Time,
         name: &str,
@@ -494,7 +668,7 @@ impl ToolCaller<'_> {
         };
         let _ = via;
         steps.push(step);
-        reply.filter(|r| r.ok)
+        reply
     }
 }
 
@@ -1099,7 +1273,6 @@ mod tests {
     use crate::ego::{Goal, OdomSample};
     use agent_driver_tools::frame::Object;
     use agent_driver_tools::Module;
-    use serde_json::Value;
 
     fn ego(v: f64) -> EgoState {
         EgoState::from_sample(

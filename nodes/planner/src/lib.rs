@@ -20,6 +20,7 @@ pub mod access;
 pub mod chain;
 pub mod ego;
 pub mod embedded;
+pub mod finetune;
 pub mod motion;
 pub mod openai;
 pub mod output;

@@ -27,11 +27,12 @@ use agent_driver_planner::chain::{
 use agent_driver_planner::ego::{EgoState, EgoTracker, Goal, OdomSample};
 use agent_driver_planner::embedded::EmbeddedParams;
 use agent_driver_planner::motion::MotionLimits;
+use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output;
 use agent_driver_planner::reflect::ReflectionParams;
 use agent_driver_planner::sync::{stamp_ns, Assembler, Keyframe, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
-use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{llm_params, logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
@@ -44,7 +45,7 @@ fn schema() -> ParamSchema {
             .range_i64(0, 600_000)
             .description(doc)
     };
-    ParamSchema::new()
+    let schema = ParamSchema::new()
         .param(
             ParamSpec::new("reasoner", "embedded")
                 .one_of(&["embedded", "openai"])
@@ -113,6 +114,44 @@ fn schema() -> ParamSchema {
         .param(ParamSpec::new("embedded.experience_weight", 0.5).range_f64(0.0, 1.0))
         .param(ParamSpec::new("embedded.headway", 1.4).range_f64(0.1, 5.0))
         .param(ParamSpec::new("embedded.min_gap", 3.0).range_f64(0.0, 20.0))
+        .param(
+            ParamSpec::new("openai.protocol", "all_at_once")
+                .one_of(&["all_at_once", "per_module"])
+                .description(
+                    "tool choice: every schema in one call, or the reference's question per module",
+                ),
+        )
+        .param(
+            ParamSpec::new("openai.max_tool_calls", 6_i64)
+                .range_i64(0, 64)
+                .description("tool calls executed per frame at most"),
+        )
+        .param(
+            ParamSpec::new("openai.constrained_motion", true)
+                .description("send the waypoint grammar where the server supports one"),
+        )
+        .param(ParamSpec::new("openai.temperature", 0.0).range_f64(0.0, 2.0));
+    llm_params::declare(schema, "llm")
+}
+
+/// The reasoner the `reasoner` parameter names; `openai` needs usable `llm.*` parameters.
+fn reasoner(node: &RosNode) -> anyhow::Result<Reasoner> {
+    if node.param::<String>("reasoner")? != "openai" {
+        return Ok(Reasoner::Embedded);
+    }
+    let client = llm_params::client(node, "llm")
+        .context("reasoner is openai but the llm.* parameters are not usable")?;
+    let protocol: String = node.param("openai.protocol")?;
+    let settings = OpenAiSettings {
+        protocol: ToolProtocol::parse(&protocol).unwrap_or_default(),
+        max_tool_calls: node.param::<i64>("openai.max_tool_calls")? as usize,
+        constrained_motion: node.param("openai.constrained_motion")?,
+        temperature: node.param("openai.temperature")?,
+    };
+    Ok(Reasoner::OpenAi(Box::new(OpenAiReasoner {
+        client,
+        settings,
+    })))
 }
 
 fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
@@ -236,12 +275,7 @@ async fn main() -> anyhow::Result<()> {
         .build()
         .context("cannot start planner")?;
     let cfg = config(&node).context("bad planner parameters")?;
-    let reasoner_param: String = node.param("reasoner")?;
-    let reasoner_note = (reasoner_param != "embedded").then(|| {
-        tracing::error!("reasoner '{reasoner_param}' is not available in this build; the embedded reasoner answers");
-        format!("reasoner '{reasoner_param}' not available in this build; embedded reasoner used")
-    });
-    let reasoner = Reasoner::Embedded;
+    let reasoner = reasoner(&node)?;
     let tool_params = ToolParams {
         text_frame: cfg.text_frame,
         ..ToolParams::default()
@@ -258,6 +292,8 @@ async fn main() -> anyhow::Result<()> {
     let degraded = diagnostics.counter("frames_with_fallback_reason");
     let late = diagnostics.counter("late_parts");
     let partial = diagnostics.counter("partial_keyframes");
+    let llm_calls = diagnostics.counter("llm_calls");
+    let llm_invalid = diagnostics.counter("llm_invalid_outputs");
     let queue = Arc::new(Queue {
         frames: Mutex::new(VecDeque::new()),
         wake: tokio::sync::Notify::new(),
@@ -425,9 +461,6 @@ async fn main() -> anyhow::Result<()> {
         let goal = k.goal.and_then(Goal::from_command).unwrap_or(last_goal);
         last_goal = goal;
         let mut notes: Vec<String> = Vec::new();
-        if let Some(n) = &reasoner_note {
-            notes.push(n.clone());
-        }
         for p in &k.problems {
             notes.push(format!("input: {p}"));
         }
@@ -470,6 +503,8 @@ async fn main() -> anyhow::Result<()> {
         }
         out.reason = notes.join("; ");
         planned.inc();
+        llm_calls.add(u64::from(out.llm_calls));
+        llm_invalid.add(u64::from(out.invalid_outputs));
         if out.source == agent_driver_planner::Source::Fallback {
             fallbacks.inc();
         }

@@ -15,16 +15,42 @@
 use std::time::Duration;
 
 use agent_driver_llm::{
-    ChatRequest, Constraint, LlmClient, LlmError, Message, Tool, ToolChoice, WAYPOINTS_GBNF,
+    ChatRequest, Constraint, LlmClient, LlmError, Message, ServerFlavor, Tool, ToolChoice,
+    WAYPOINTS_GBNF,
 };
 use agent_driver_tools::textframe::TextFrame;
+
+/// How the LLM chooses perception functions.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ToolProtocol {
+    /// One call offering every schema (plus one follow-up when a call failed): the
+    /// default, at most 4 LLM calls per frame in all.
+    #[default]
+    AllAtOnce,
+    /// The reference's protocol: per module a YES/NO question, then on `YES` one function
+    /// round offering that module's schemas (up to 8 tool-stage calls).
+    PerModule,
+}
+
+impl ToolProtocol {
+    /// Parses the parameter spelling (`all_at_once`, `per_module`).
+    pub fn parse(s: &str) -> Option<ToolProtocol> {
+        match s {
+            "all_at_once" => Some(ToolProtocol::AllAtOnce),
+            "per_module" => Some(ToolProtocol::PerModule),
+            _ => None,
+        }
+    }
+}
 
 /// Settings of the openai reasoner.
 #[derive(Clone, Debug)]
 pub struct OpenAiSettings {
+    /// How functions are chosen.
+    pub protocol: ToolProtocol,
     /// At most this many tool calls are executed per frame.
     pub max_tool_calls: usize,
-    /// Send the waypoint grammar as a constraint.
+    /// Send the waypoint grammar as a constraint (to llama.cpp and vLLM servers).
     pub constrained_motion: bool,
     /// Temperature (the reference uses 0).
     pub temperature: f64,
@@ -33,6 +59,7 @@ pub struct OpenAiSettings {
 impl Default for OpenAiSettings {
     fn default() -> Self {
         OpenAiSettings {
+            protocol: ToolProtocol::AllAtOnce,
             max_tool_calls: 6,
             constrained_motion: true,
             temperature: 0.0,
@@ -91,6 +118,45 @@ pub fn tool_prompt(max_calls: usize) -> String {
     )
 }
 
+/// The follow-up after tool calls that failed: their errors are in the tool results.
+pub fn tool_retry_prompt() -> &'static str {
+    "Some calls failed; their errors are in the results above. Correct them if the \
+     information is needed, or answer DONE."
+}
+
+/// The per-module question (answered YES or NO, as in the reference).
+pub fn module_question(module: agent_driver_tools::Module) -> String {
+    let what = match module {
+        agent_driver_tools::Module::Detection => {
+            "object detections (positions and sizes of nearby objects)"
+        }
+        agent_driver_tools::Module::Prediction => "predicted future trajectories of objects",
+        agent_driver_tools::Module::Occupancy => {
+            "the occupancy forecast (whether locations are occupied at future times)"
+        }
+        agent_driver_tools::Module::Map => {
+            "map information (drivable area, lane dividers, shoulders, crossings)"
+        }
+    };
+    format!("Do you need {what} to plan the next 3 seconds? Answer YES or NO only.")
+}
+
+/// Whether a module answer means yes (the reference takes exactly `YES`; we accept
+/// case and trailing punctuation).
+pub fn is_yes(reply: &str) -> bool {
+    let t = reply.trim().trim_end_matches(['.', '!']).trim();
+    t.eq_ignore_ascii_case("yes")
+}
+
+/// The per-module function round.
+pub fn module_function_prompt(module: agent_driver_tools::Module, names: &[String]) -> String {
+    format!(
+        "Call the {} functions you need (available: {}); do not repeat a call already made.",
+        module.name(),
+        names.join(", ")
+    )
+}
+
 /// The reasoning request.
 pub fn reasoning_prompt() -> &'static str {
     "Think about the notable objects (ahead of the ego, or within 1.5 m) and their potential \
@@ -129,7 +195,15 @@ impl OpenAiReasoner {
             req.tools = tools;
             req.tool_choice = ToolChoice::Auto;
         }
-        if motion && self.settings.constrained_motion {
+        // a grammar only where the server takes one; elsewhere the strict parser decides
+        if motion
+            && self.settings.constrained_motion
+            && matches!(
+                // detection asks `GET /models` once; a hung server must not cost more
+                tokio::time::timeout(deadline, self.client.flavor()).await,
+                Ok(ServerFlavor::Llamacpp | ServerFlavor::Vllm)
+            )
+        {
             req.constraint = Constraint::Grammar(WAYPOINTS_GBNF.into());
         }
         let t0 = std::time::Instant::now();
@@ -177,5 +251,20 @@ mod tests {
         assert_eq!(p, "Driving Plan: MOVE FORWARD WITH A DECELERATION");
         assert!(split_reasoning("MOVE FORWARD").is_err());
         assert!(split_reasoning("Driving Plan: STOP").is_err());
+    }
+
+    #[test]
+    fn module_answers_and_protocol_names_parse() {
+        assert!(is_yes("YES") && is_yes(" yes.") && is_yes("Yes!"));
+        assert!(!is_yes("NO") && !is_yes("yes, the detections") && !is_yes(""));
+        assert_eq!(
+            ToolProtocol::parse("per_module"),
+            Some(ToolProtocol::PerModule)
+        );
+        assert_eq!(
+            ToolProtocol::parse("all_at_once"),
+            Some(ToolProtocol::AllAtOnce)
+        );
+        assert_eq!(ToolProtocol::parse("both"), None);
     }
 }

@@ -9,6 +9,7 @@
 //! * [`node`]: [`RosNode`], the DDS node (ros2-client) with its parameter
 //!   services usable by `ros2 param` on either RMW, `use_sim_time` via
 //!   `rosgraph_msgs/Clock`, `/rosout`, typed endpoints and service calls with timeouts.
+//! * [`llm_params`]: the `llm.*` parameters and the LLM client built from them.
 //! * [`diagnostics`], [`shutdown`], [`logging`].
 //!
 //! A node's `main` looks like this:
@@ -48,6 +49,7 @@ pub mod args;
 pub mod diagnostics;
 pub mod env;
 pub mod error;
+pub mod llm_params;
 pub mod logging;
 pub mod names;
 pub mod node;

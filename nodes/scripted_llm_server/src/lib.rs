@@ -353,7 +353,14 @@ async fn chat(State(shared): State<Arc<Shared>>, headers: HeaderMap, body: Bytes
                 st.hits[i] += 1;
                 let replies = &shared.rules[i].rule.replies;
                 (
-                    Some(replies[hit.min(replies.len() - 1)].clone()),
+                    Some(
+                        replies[if shared.rules[i].rule.cycle {
+                            hit % replies.len()
+                        } else {
+                            hit.min(replies.len() - 1)
+                        }]
+                        .clone(),
+                    ),
                     shared.rules[i].rule.name.clone(),
                 )
             }

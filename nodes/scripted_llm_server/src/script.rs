@@ -70,6 +70,10 @@ pub struct Rule {
     /// After this many hits the rule no longer matches.
     #[serde(default)]
     pub max_hits: Option<u32>,
+    /// Repeat the replies in a cycle instead of repeating the last one (e.g. a timeout
+    /// every third request).
+    #[serde(default)]
+    pub cycle: bool,
 }
 
 impl Rule {
@@ -80,6 +84,7 @@ impl Rule {
             when: Match::default(),
             replies: vec![reply],
             max_hits: None,
+            cycle: false,
         }
     }
     /// Adds a reply for the next hit.
@@ -90,6 +95,11 @@ impl Rule {
     /// Sets the condition.
     pub fn when(mut self, m: Match) -> Self {
         self.when = m;
+        self
+    }
+    /// Cycles through the replies.
+    pub fn cycle(mut self) -> Self {
+        self.cycle = true;
         self
     }
     /// Limits the hits.

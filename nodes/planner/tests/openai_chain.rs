@@ -1,0 +1,428 @@
+//! The `openai` reasoner's chain against the scripted OpenAI-compatible server (a TEST
+//! FIXTURE over real HTTP on 127.0.0.1; it only replays what each test scripts), with
+//! the in-process tool library and memory. No DDS: the graph tests cover the services.
+
+use std::time::Duration;
+
+use agent_driver_interfaces::builtin_interfaces::msg::Time;
+use agent_driver_llm::{LlmClient, LlmConfig};
+use agent_driver_planner::access::{BuiltinRules, LocalTools};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, FrameInputs, FrameOutcome, Reasoner, Services, Source, StageDeadlines,
+};
+use agent_driver_planner::ego::{EgoState, Goal, OdomSample};
+use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
+use agent_driver_planner::DrivingPlan;
+use agent_driver_scripted_llm::{
+    Match, RecordedRequest, Reply, ReplyBody, Rule, Script, ScriptedServer,
+};
+use agent_driver_tools::frame::{Object, Vec2};
+use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
+use serde_json::{json, Value};
+
+const TOOL_STAGE: &str = "Call the perception functions";
+const REASONING_STAGE: &str = "Driving Plan: <BEHAVIOUR> WITH <SPEED>";
+const MOTION_STAGE: &str = "Plan a safe 3-second trajectory";
+const GOOD_REASONING: &str = "Thoughts:\n - Notable Objects: car at (0.20,40.00)\n   Potential Effects: none within 3 s\nDriving Plan: MOVE FORWARD WITH A CONSTANT SPEED";
+/// Straight ahead at 10 m/s in the paper frame (x right, y forward).
+const GOOD_MOTION: &str =
+    "[(0.00,5.00),(0.00,10.00),(0.00,15.00),(0.00,20.00),(0.00,25.00),(0.00,30.00)]";
+
+fn ego(v: f64) -> EgoState {
+    EgoState::from_sample(
+        &OdomSample {
+            stamp_ns: 0,
+            position: Vec2::default(),
+            yaw: 0.0,
+            velocity: Vec2::new(v, 0.0),
+            yaw_rate: 0.0,
+        },
+        Goal::Forward,
+    )
+}
+
+/// A parked car 40 m ahead (base_link), empty predictions.
+fn frame() -> Frame {
+    Frame {
+        objects: Some(vec![Object {
+            id: 7,
+            category: "car".into(),
+            position: Vec2::new(40.0, 0.2),
+            yaw: 0.0,
+            length: 4.5,
+            width: 1.9,
+            velocity: Vec2::default(),
+        }]),
+        predictions: Some(Vec::new()),
+        ..Frame::default()
+    }
+}
+
+fn reasoner(server: &ScriptedServer, protocol: ToolProtocol) -> Reasoner {
+    let cfg = LlmConfig {
+        base_url: server.base_url(),
+        model: "scripted".into(),
+        max_retries: 0,
+        request_timeout_s: 5.0,
+        deadline_s: 5.0,
+        ..LlmConfig::default()
+    };
+    Reasoner::OpenAi(Box::new(OpenAiReasoner {
+        client: LlmClient::new(cfg).expect("client"),
+        settings: OpenAiSettings {
+            protocol,
+            ..OpenAiSettings::default()
+        },
+    }))
+}
+
+fn config() -> ChainConfig {
+    ChainConfig {
+        deadlines: StageDeadlines {
+            tools: Duration::from_secs(3),
+            memory: Duration::from_secs(1),
+            reasoning: Duration::from_secs(3),
+            motion: Duration::from_secs(3),
+        },
+        ..ChainConfig::default()
+    }
+}
+
+async fn run(reasoner: &Reasoner, cfg: &ChainConfig) -> FrameOutcome {
+    let frame = frame();
+    let registry = ToolRegistry::new(ToolParams::default());
+    let tools = LocalTools {
+        registry: &registry,
+        frame: &frame,
+    };
+    let ego = ego(10.0);
+    let stamp = Time::default();
+    let inputs = FrameInputs {
+        stamp: &stamp,
+        ego: &ego,
+        frame: &frame,
+        missing: &[],
+    };
+    let services = Services {
+        tools: &tools,
+        tools_fallback: None,
+        memory: &BuiltinRules,
+        memory_fallback: None,
+    };
+    plan_frame(&inputs, &services, reasoner, cfg).await
+}
+
+fn stage(m: &str) -> Match {
+    Match {
+        last_user_contains: Some(m.into()),
+        ..Match::default()
+    }
+}
+
+/// Listed as a vLLM server, so the motion call carries the waypoint grammar.
+fn vllm(rules: Vec<Rule>) -> Script {
+    Script {
+        owned_by: Some("vllm".into()),
+        ..Script::new(rules)
+    }
+}
+
+fn good_script() -> Script {
+    vllm(vec![
+        Rule::new(
+            "tools",
+            Reply::tool_call(Some("c1"), "get_leading_object_detection", json!({})),
+        )
+        .when(stage(TOOL_STAGE)),
+        Rule::new("reasoning", Reply::text(GOOD_REASONING)).when(stage(REASONING_STAGE)),
+        Rule::new("motion", Reply::text(GOOD_MOTION)).when(stage(MOTION_STAGE)),
+    ])
+}
+
+fn offered_tools(r: &RecordedRequest) -> Vec<String> {
+    r.body["tools"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|t| t["function"]["name"].as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[tokio::test]
+async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_prompts() {
+    let server = ScriptedServer::start(good_script()).await.unwrap();
+    let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
+    let reqs = server.requests();
+    assert_eq!(out.reason, "", "no fallback expected: {}", out.reason);
+    assert_eq!(out.source, Source::Llm);
+    assert_eq!(out.reasoner, "openai");
+    // counted by the server, and by the chain
+    assert_eq!(reqs.len(), 3);
+    assert_eq!(out.llm_calls, 3);
+    assert!(out.llm_calls <= 4);
+    assert_eq!(out.invalid_outputs, 0);
+    // the first call offers all twenty functions
+    let offered = offered_tools(&reqs[0]);
+    assert_eq!(offered.len(), 20, "{offered:?}");
+    assert!(offered.contains(&"check_collision_for_planned_trajectory".to_string()));
+    // the tool ran, and its answer reached the later prompts
+    assert_eq!(out.tool_calls, 1);
+    let tool_step = out
+        .steps
+        .iter()
+        .find(|s| s.role == "tool" && s.tool_name == "get_leading_object_detection")
+        .expect("tool step");
+    assert!(tool_step.ok);
+    let motion_prompt = reqs[2].last_user().unwrap();
+    assert!(
+        motion_prompt.contains("*****Perception Results:*****"),
+        "{motion_prompt}"
+    );
+    assert!(motion_prompt.contains(&tool_step.text), "{motion_prompt}");
+    assert!(motion_prompt.contains("Traffic Rules"));
+    assert!(motion_prompt.contains("MOVE FORWARD WITH A CONSTANT SPEED"));
+    // ego prompt first, then perception, memory, reasoning (the reference's order)
+    let at = |s: &str| {
+        motion_prompt
+            .find(s)
+            .unwrap_or_else(|| panic!("{s} missing"))
+    };
+    assert!(at("Ego States") < at("Perception Results"));
+    assert!(at("Perception Results") < at("Traffic Rules"));
+    assert!(at("Traffic Rules") < at("Reasoning"));
+    // the motion call carries the waypoint grammar (constrained decoding)
+    let body = reqs[2].body.to_string();
+    assert!(body.contains("guided_grammar"), "{body}");
+    // the plan and waypoints are the LLM's (paper frame -> base_link: y forward = x)
+    assert_eq!(
+        out.plan,
+        Some(DrivingPlan::parse("MOVE FORWARD WITH A CONSTANT SPEED").unwrap())
+    );
+    assert!((out.waypoints[5].x - 30.0).abs() < 1e-9 && out.waypoints[5].y.abs() < 1e-9);
+    // the trace has every exchange
+    for st in [
+        "ego",
+        "tools",
+        "memory",
+        "reasoning",
+        "motion_plan",
+        "reflection",
+    ] {
+        assert!(
+            out.steps.iter().any(|s| s.stage == st),
+            "stage {st} missing"
+        );
+    }
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn garbage_from_the_server_falls_back_to_the_embedded_plan_and_says_why() {
+    let script = Script {
+        default: Some(Reply::body(ReplyBody::Garbage { text: None })),
+        ..Script::default()
+    };
+    let server = ScriptedServer::start(script).await.unwrap();
+    let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
+    let embedded = run(&Reasoner::Embedded, &config()).await;
+    assert_eq!(out.source, Source::Fallback);
+    assert!(
+        out.reason.contains("tools: LLM call failed"),
+        "{}",
+        out.reason
+    );
+    assert!(
+        out.reason.contains("embedded tool selection used"),
+        "{}",
+        out.reason
+    );
+    assert!(
+        out.reason.contains("motion plan: LLM call failed"),
+        "{}",
+        out.reason
+    );
+    assert_eq!(out.waypoints, embedded.waypoints);
+    // failed calls count too
+    assert_eq!(server.requests().len(), 3);
+    assert_eq!(out.llm_calls, 3);
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn invalid_replies_get_one_repair_and_are_counted() {
+    let script = Script::new(vec![
+        Rule::new("tools", Reply::text("DONE")).when(stage(TOOL_STAGE)),
+        Rule::new("reasoning", Reply::text("Go straight I guess.")),
+    ]);
+    let server = ScriptedServer::start(script).await.unwrap();
+    let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
+    let reqs = server.requests();
+    // tools, reasoning, its repair, motion: the frame's budget of 4
+    assert_eq!(reqs.len(), 4);
+    assert_eq!(out.llm_calls, 4);
+    // the reasoning reply, its repair, the motion reply
+    assert_eq!(out.invalid_outputs, 3);
+    assert!(reqs[2]
+        .last_user()
+        .unwrap()
+        .contains("Your answer was not valid"));
+    assert!(
+        out.reason.contains("reasoning: invalid reply"),
+        "{}",
+        out.reason
+    );
+    assert!(
+        out.reason.contains("motion plan: invalid reply"),
+        "{}",
+        out.reason
+    );
+    assert_eq!(out.source, Source::Fallback);
+    assert!(out.waypoints.iter().all(|p| p.is_finite()));
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn an_unknown_tool_is_fed_back_as_a_tool_error_within_the_budget() {
+    let script = Script::new(vec![
+        Rule::new(
+            "tools",
+            Reply::tool_call(Some("c1"), "get_everything", json!({})),
+        )
+        .then(Reply::tool_call(
+            Some("c2"),
+            "get_front_object_detections",
+            json!({}),
+        ))
+        .when(stage(TOOL_STAGE)),
+        Rule::new(
+            "retry",
+            Reply::tool_call(Some("c2"), "get_front_object_detections", json!({})),
+        )
+        .when(Match {
+            after_tool_result: Some(false),
+            last_user_contains: Some("Some calls failed".into()),
+            ..Match::default()
+        }),
+        Rule::new("reasoning", Reply::text(GOOD_REASONING)).when(stage(REASONING_STAGE)),
+        Rule::new("motion", Reply::text(GOOD_MOTION)).when(stage(MOTION_STAGE)),
+    ]);
+    let server = ScriptedServer::start(script).await.unwrap();
+    let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
+    let reqs = server.requests();
+    assert_eq!(
+        reqs.len(),
+        4,
+        "{:?}",
+        reqs.iter().map(|r| &r.rule).collect::<Vec<_>>()
+    );
+    assert_eq!(reqs[1].rule.as_deref(), Some("retry"));
+    // the follow-up carries the error of the unknown function as its tool result
+    let msgs = reqs[1].body["messages"].as_array().unwrap();
+    let tool_msg = msgs
+        .iter()
+        .find(|m| m["role"] == "tool")
+        .expect("tool result message");
+    assert_eq!(tool_msg["tool_call_id"], "c1");
+    let err = tool_msg["content"].as_str().unwrap();
+    assert!(
+        err.starts_with("error:") && err.contains("get_everything"),
+        "{err}"
+    );
+    assert_eq!(out.tool_calls, 2);
+    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_server_slower_than_the_deadline_falls_back_without_stalling() {
+    let script = Script {
+        default: Some(Reply::text(GOOD_MOTION).after(Duration::from_secs(30))),
+        ..Script::default()
+    };
+    let server = ScriptedServer::start(script).await.unwrap();
+    let mut cfg = config();
+    cfg.deadlines = StageDeadlines {
+        tools: Duration::from_millis(300),
+        memory: Duration::from_secs(1),
+        reasoning: Duration::from_millis(300),
+        motion: Duration::from_millis(300),
+    };
+    let out = tokio::time::timeout(
+        Duration::from_secs(20),
+        run(&reasoner(&server, ToolProtocol::AllAtOnce), &cfg),
+    )
+    .await
+    .expect("the chain must respect its deadlines");
+    assert_eq!(out.source, Source::Fallback);
+    assert!(
+        out.reason.contains("tools: LLM call failed"),
+        "{}",
+        out.reason
+    );
+    assert!(
+        out.reason.contains("motion plan: LLM call failed"),
+        "{}",
+        out.reason
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn the_per_module_protocol_asks_each_module_and_offers_only_its_functions() {
+    let script = Script::new(vec![
+        Rule::new("detection?", Reply::text("YES")).when(stage("object detections")),
+        Rule::new("prediction?", Reply::text("NO")).when(stage("predicted future")),
+        Rule::new("occupancy?", Reply::text("NO")).when(stage("occupancy forecast")),
+        Rule::new("map?", Reply::text("Yes.")).when(stage("map information")),
+        Rule::new(
+            "detection functions",
+            Reply::tool_call(Some("d1"), "get_leading_object_detection", json!({})),
+        )
+        .when(stage("Call the detection functions")),
+        Rule::new(
+            "map functions",
+            Reply::tool_call(Some("m1"), "get_current_shoulder", json!({})),
+        )
+        .when(stage("Call the map functions")),
+        Rule::new("reasoning", Reply::text(GOOD_REASONING)).when(stage(REASONING_STAGE)),
+        Rule::new("motion", Reply::text(GOOD_MOTION)).when(stage(MOTION_STAGE)),
+    ]);
+    let server = ScriptedServer::start(script).await.unwrap();
+    let out = run(&reasoner(&server, ToolProtocol::PerModule), &config()).await;
+    let reqs = server.requests();
+    let rules: Vec<&str> = reqs.iter().filter_map(|r| r.rule.as_deref()).collect();
+    assert_eq!(
+        rules,
+        [
+            "detection?",
+            "detection functions",
+            "prediction?",
+            "occupancy?",
+            "map?",
+            "map functions",
+            "reasoning",
+            "motion"
+        ]
+    );
+    assert_eq!(out.llm_calls, 8);
+    // module questions offer no tools; function rounds offer that module's only
+    assert!(offered_tools(&reqs[0]).is_empty());
+    let detection = offered_tools(&reqs[1]);
+    assert!(detection.contains(&"get_leading_object_detection".to_string()));
+    assert!(!detection
+        .iter()
+        .any(|n| n.contains("future") || n.contains("shoulder")));
+    let map = offered_tools(&reqs[5]);
+    assert!(map.contains(&"get_current_shoulder".to_string()));
+    assert!(!map.contains(&"get_leading_object_detection".to_string()));
+    // one growing conversation: the map question sees the detection result
+    let msgs: &Vec<Value> = reqs[4].body["messages"].as_array().unwrap();
+    assert!(msgs
+        .iter()
+        .any(|m| m["role"] == "tool" && m["tool_call_id"] == "d1"));
+    assert_eq!(out.tool_calls, 2);
+    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    server.shutdown().await;
+}
