@@ -110,6 +110,39 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
 
 
+@dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: Pose = field(default_factory=Pose)
+
+
+@dataclass
+class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
+    header: Header = field(default_factory=Header)
+    poses: t.sequence[PoseStamped] = _empty()
+
+
+# ---------------------------------------------------------------- autoware_planning_msgs
+
+
+@dataclass
+class TrajectoryPoint(IdlStruct, typename="autoware_planning_msgs::msg::dds_::TrajectoryPoint_"):
+    time_from_start: Duration = field(default_factory=Duration)
+    pose: Pose = field(default_factory=Pose)
+    longitudinal_velocity_mps: t.float32 = 0.0
+    lateral_velocity_mps: t.float32 = 0.0
+    acceleration_mps2: t.float32 = 0.0
+    heading_rate_rps: t.float32 = 0.0
+    front_wheel_angle_rad: t.float32 = 0.0
+    rear_wheel_angle_rad: t.float32 = 0.0
+
+
+@dataclass
+class Trajectory(IdlStruct, typename="autoware_planning_msgs::msg::dds_::Trajectory_"):
+    header: Header = field(default_factory=Header)
+    points: t.sequence[TrajectoryPoint] = _empty()
+
+
 # ---------------------------------------------------------------- agent_driver_msgs
 
 
@@ -135,6 +168,26 @@ class PlanResult(IdlStruct, typename="agent_driver_msgs::msg::dds_::PlanResult_"
     prompt_tokens: t.uint32 = 0
     completion_tokens: t.uint32 = 0
     invalid_outputs: t.uint32 = 0
+
+
+@dataclass
+class ReasoningStep(IdlStruct, typename="agent_driver_msgs::msg::dds_::ReasoningStep_"):
+    stage: str = ""
+    role: str = ""
+    text: str = ""
+    tool_name: str = ""
+    arguments: str = ""
+    ok: bool = False
+    duration: t.float64 = 0.0
+    prompt_tokens: t.uint32 = 0
+    completion_tokens: t.uint32 = 0
+
+
+@dataclass
+class ReasoningTrace(IdlStruct, typename="agent_driver_msgs::msg::dds_::ReasoningTrace_"):
+    header: Header = field(default_factory=Header)
+    reasoner: str = ""
+    steps: t.sequence[ReasoningStep] = _empty()
 
 
 # ---------------------------------------------------------------- std_srvs (with the Cyclone header)
