@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod ablate;
+pub mod export;
 pub mod latency;
 
 use std::collections::BTreeMap;
