@@ -39,6 +39,9 @@ enum Command {
     /// off, planned over every keyframe of a bag and scored (`--latency PLAN_BAG`: the
     /// per-stage latencies of recorded PlanResults instead).
     Ablate(agent_driver_replay::ablate::AblateArgs),
+    /// Motion-planning fine-tuning data from scenario bags: the planner's motion prompt
+    /// and the ground-truth answer as OpenAI chat JSONL, sampled with `--ratio` and `--seed`.
+    Export(agent_driver_replay::export::ExportArgs),
     /// The experience memory: `memory build --bags BAG... --out STORE`.
     Memory {
         #[command(subcommand)]
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Ablate(args) => {
             agent_driver_replay::ablate::run(&args).map(|()| ExitCode::SUCCESS)
         }
+        Command::Export(args) => agent_driver_replay::export::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Memory {
             command: MemoryCommand::Build(args),
         } => memory_build::run(&args).map(|()| ExitCode::SUCCESS),
