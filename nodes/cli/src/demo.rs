@@ -98,6 +98,10 @@ pub struct DemoArgs {
         value_name = "FILE"
     )]
     pub memory_store: PathBuf,
+    /// Replay only the first N scenes of the bag (all when absent); the metrics score
+    /// those scenes only.
+    #[arg(long, value_name = "N")]
+    pub scenes: Option<usize>,
     /// Training bags the experience store is built from.
     #[arg(long, default_value = "bags/train", value_name = "BAG")]
     pub train_bags: Vec<PathBuf>,
@@ -162,7 +166,16 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     }
     let store = std::path::absolute(&args.memory_store)?;
 
-    let shards = shard_bag(&args.bag, &args.out, args.workers)?;
+    let scenario = match args.scenes {
+        Some(0) => bail!("--scenes must be at least 1"),
+        Some(n) => {
+            let dir = args.out.join("scenario");
+            let kept = shard_bag(&args.bag, &dir, 1, Some(n))?;
+            kept[0].0.clone()
+        }
+        None => args.bag.clone(),
+    };
+    let shards = shard_bag(&scenario, &args.out, args.workers, None)?;
     let total: usize = shards.iter().map(|s| s.1).sum();
     let workers: Vec<Worker> = shards
         .into_iter()
@@ -178,7 +191,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     eprintln!(
         "demo: replaying {} keyframes of {} through {} graph(s), reasoner {}",
         total,
-        args.bag.display(),
+        scenario.display(),
         workers.len(),
         args.reasoner
     );
@@ -222,7 +235,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     );
 
     let eval = agent_driver_eval::EvalArgs {
-        scenario: args.bag.clone(),
+        scenario: scenario.clone(),
         plans: vec![format!(
             "agent_driver-{}={}",
             args.reasoner,
@@ -242,9 +255,15 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Deals the bag's scenes round-robin into `n` shard bags (the bag itself when `n == 1`);
-/// returns each shard's path and keyframe count.
-fn shard_bag(bag: &Path, out: &Path, n: usize) -> Result<Vec<(PathBuf, usize)>> {
+/// Deals the bag's scenes (the first `keep` only, when given) round-robin into `n` shard
+/// bags (the bag itself when `n == 1` and all are kept); returns each shard's path and
+/// keyframe count.
+fn shard_bag(
+    bag: &Path,
+    out: &Path,
+    n: usize,
+    keep: Option<usize>,
+) -> Result<Vec<(PathBuf, usize)>> {
     let reader = BagReader::open(bag).with_context(|| format!("opening {}", bag.display()))?;
     if let Err(e) = reader.check() {
         bail!("the scenario bag {} is damaged: {e}", bag.display());
@@ -264,7 +283,7 @@ fn shard_bag(bag: &Path, out: &Path, n: usize) -> Result<Vec<(PathBuf, usize)>> 
             bag.display()
         );
     }
-    if n == 1 {
+    if n == 1 && keep.is_none() {
         return Ok(vec![(bag.to_path_buf(), scene_of_time.len())]);
     }
     let mut shards = Vec::with_capacity(n);
@@ -288,7 +307,7 @@ fn shard_bag(bag: &Path, out: &Path, n: usize) -> Result<Vec<(PathBuf, usize)>> 
             let Some(&scene) = scene_of_time.get(&m.log_time) else {
                 continue;
             };
-            if scene % n != w {
+            if scene % n != w || keep.is_some_and(|k| scene >= k) {
                 continue;
             }
             if &*m.topic == SCENE_TOPIC {
@@ -638,6 +657,7 @@ mod tests {
             plot: false,
             memory_store: "m".into(),
             train_bags: vec!["t".into()],
+            scenes: None,
         };
         assert_eq!(
             planner_rules(&args),

@@ -641,11 +641,14 @@ impl ToolCaller<'_> {
             Some(r) => TraceStep {
                 stage: "tools".into(),
                 role: "tool".into(),
-                text: if r.ok {
-                    r.text.clone()
-                } else {
-                    format!("error: {}", r.error)
-                },
+                text: format!(
+                    "{}\n(answered by {via})",
+                    if r.ok {
+                        r.text.clone()
+                    } else {
+                        format!("error: {}", r.error)
+                    }
+                ),
                 tool_name: name.into(),
                 arguments: args.into(),
                 ok: r.ok,
@@ -666,7 +669,6 @@ impl ToolCaller<'_> {
                 ..TraceStep::default()
             },
         };
-        let _ = via;
         steps.push(step);
         reply
     }

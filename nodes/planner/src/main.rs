@@ -461,6 +461,12 @@ async fn main() -> anyhow::Result<()> {
         let goal = k.goal.and_then(Goal::from_command).unwrap_or(last_goal);
         last_goal = goal;
         let mut notes: Vec<String> = Vec::new();
+        if !k.missing.is_empty() {
+            notes.push(format!(
+                "keyframe incomplete, missing: {}",
+                k.missing.join(", ")
+            ));
+        }
         for p in &k.problems {
             notes.push(format!("input: {p}"));
         }

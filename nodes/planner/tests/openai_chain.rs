@@ -180,7 +180,9 @@ async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_pro
         motion_prompt.contains("*****Perception Results:*****"),
         "{motion_prompt}"
     );
-    assert!(motion_prompt.contains(&tool_step.text), "{motion_prompt}");
+    let (answer, via) = tool_step.text.rsplit_once('\n').unwrap();
+    assert_eq!(via, "(answered by in-process tool library)");
+    assert!(motion_prompt.contains(answer), "{motion_prompt}");
     assert!(motion_prompt.contains("Traffic Rules"));
     assert!(motion_prompt.contains("MOVE FORWARD WITH A CONSTANT SPEED"));
     // ego prompt first, then perception, memory, reasoning (the reference's order)
