@@ -69,6 +69,7 @@ step "e2e: replay bags/val through the whole graph (in netns)" e2e
 bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
 step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
 step "converter: reference pickles -> bags (rosbags + our reader)" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/converter
+step "export: fine-tuning JSONL read back with Python json" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/export
 if [ $quick -eq 0 ]; then
   # the llm crate does not use RustDDS, so the patched target dir's artifacts serve it
   llama_peer() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/llm/run_llama_test.sh"; }
