@@ -1,7 +1,7 @@
 # planner parameters (docs/planner.md explains each one and the ablation switches).
 planner:
   ros__parameters:
-    reasoner: embedded            # embedded (offline, deterministic) | openai (not in this build yet)
+    reasoner: embedded            # embedded (offline, deterministic) | openai (llm.* below)
     text_frame: paper             # paper (x right, y forward) | rep103; must match tool_server
     sync:
       wait_ms: 300                # after a keyframe's first part, wait at most this for the rest
@@ -38,3 +38,16 @@ planner:
       experience_weight: 0.5      # weight of the retrieved path at score 1
       headway: 1.4                # IDM time headway behind a leader, s
       min_gap: 3.0                # IDM standstill gap, m
+    openai:                       # the openai reasoner (reasoner: openai)
+      protocol: all_at_once       # all_at_once: every schema in one call, <= 4 calls a frame | per_module: the reference's YES/NO per module
+      max_tool_calls: 6           # tool calls executed per frame at most
+      constrained_motion: true    # waypoint grammar to llama.cpp / vLLM servers
+      temperature: 0.0
+    llm:                          # the endpoint (docs/llm.md); the key only from the variable api_key_env names
+      base_url: http://127.0.0.1:8080/v1
+      model: ""                   # required with reasoner: openai
+      api_key_env: ""             # e.g. OPENAI_API_KEY
+      flavor: auto                # auto | openai | vllm | llamacpp | ollama
+      request_timeout_s: 30.0
+      deadline_s: 60.0
+      max_retries: 3

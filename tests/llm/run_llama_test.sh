@@ -58,4 +58,18 @@ if [ "$status" != 0 ]; then
     echo "run_llama_test: tests failed; server log:" >&2
     cat "$log" >&2
 fi
+# the planner through the whole graph against llama.cpp: DDS, so inside the network
+# namespace, which starts its own llama server (the one above is outside it)
+kill "$spid" 2>/dev/null || true
+wait "$spid" 2>/dev/null || true
+netns_run=$repo/../shared/tools/netns-run
+if [ -x "$netns_run" ]; then
+    # shellcheck disable=SC1091
+    . "$repo/tests/env.sh"
+    AGENT_DRIVER_BIN_DIR=${AGENT_DRIVER_BIN_DIR:-${CARGO_TARGET_DIR:-$repo/target}/debug} \
+        "$netns_run" "$py" -m pytest -q -s -p no:cacheprovider tests/llm/test_llama_graph.py || status=$?
+else
+    echo "run_llama_test: no $netns_run: the graph test against llama.cpp needs a network namespace" >&2
+    status=1
+fi
 exit "$status"

@@ -102,6 +102,9 @@ pub struct DemoArgs {
     /// those scenes only.
     #[arg(long, value_name = "N")]
     pub scenes: Option<usize>,
+    /// Replay only the first N keyframes (after `--scenes`); for slow LLMs.
+    #[arg(long, value_name = "N")]
+    pub keyframes: Option<usize>,
     /// Training bags the experience store is built from.
     #[arg(long, default_value = "bags/train", value_name = "BAG")]
     pub train_bags: Vec<PathBuf>,
@@ -166,16 +169,25 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     }
     let store = std::path::absolute(&args.memory_store)?;
 
-    let scenario = match args.scenes {
-        Some(0) => bail!("--scenes must be at least 1"),
-        Some(n) => {
-            let dir = args.out.join("scenario");
-            let kept = shard_bag(&args.bag, &dir, 1, Some(n))?;
-            kept[0].0.clone()
-        }
-        None => args.bag.clone(),
+    if args.scenes == Some(0) || args.keyframes == Some(0) {
+        bail!("--scenes and --keyframes must be at least 1");
+    }
+    let scenario = if args.scenes.is_some() || args.keyframes.is_some() {
+        let dir = args.out.join("scenario");
+        let kept = shard_bag(
+            &args.bag,
+            &dir,
+            1,
+            Subset {
+                scenes: args.scenes,
+                keyframes: args.keyframes,
+            },
+        )?;
+        kept[0].0.clone()
+    } else {
+        args.bag.clone()
     };
-    let shards = shard_bag(&scenario, &args.out, args.workers, None)?;
+    let shards = shard_bag(&scenario, &args.out, args.workers, Subset::default())?;
     let total: usize = shards.iter().map(|s| s.1).sum();
     let workers: Vec<Worker> = shards
         .into_iter()
@@ -255,15 +267,18 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Deals the bag's scenes (the first `keep` only, when given) round-robin into `n` shard
-/// bags (the bag itself when `n == 1` and all are kept); returns each shard's path and
-/// keyframe count.
-fn shard_bag(
-    bag: &Path,
-    out: &Path,
-    n: usize,
-    keep: Option<usize>,
-) -> Result<Vec<(PathBuf, usize)>> {
+/// Which part of a bag to keep (all when both are `None`).
+#[derive(Clone, Copy, Debug, Default)]
+struct Subset {
+    /// The first scenes.
+    scenes: Option<usize>,
+    /// The first keyframes (of those scenes).
+    keyframes: Option<usize>,
+}
+
+/// Deals the bag's scenes (of `keep` only) round-robin into `n` shard bags (the bag itself
+/// when `n == 1` and all are kept); returns each shard's path and keyframe count.
+fn shard_bag(bag: &Path, out: &Path, n: usize, keep: Subset) -> Result<Vec<(PathBuf, usize)>> {
     let reader = BagReader::open(bag).with_context(|| format!("opening {}", bag.display()))?;
     if let Err(e) = reader.check() {
         bail!("the scenario bag {} is damaged: {e}", bag.display());
@@ -275,6 +290,11 @@ fn shard_bag(
         let frame: agent_driver_interfaces::agent_driver_msgs::msg::SceneFrame = m.decode()?;
         let next = scene_index.len();
         let idx = *scene_index.entry(frame.scene_token).or_insert(next);
+        if keep.scenes.is_some_and(|k| idx >= k)
+            || keep.keyframes.is_some_and(|k| scene_of_time.len() >= k)
+        {
+            continue;
+        }
         scene_of_time.insert(m.log_time, idx);
     }
     if scene_of_time.is_empty() {
@@ -283,7 +303,7 @@ fn shard_bag(
             bag.display()
         );
     }
-    if n == 1 && keep.is_none() {
+    if n == 1 && keep.scenes.is_none() && keep.keyframes.is_none() {
         return Ok(vec![(bag.to_path_buf(), scene_of_time.len())]);
     }
     let mut shards = Vec::with_capacity(n);
@@ -307,7 +327,7 @@ fn shard_bag(
             let Some(&scene) = scene_of_time.get(&m.log_time) else {
                 continue;
             };
-            if scene % n != w || keep.is_some_and(|k| scene >= k) {
+            if scene % n != w {
                 continue;
             }
             if &*m.topic == SCENE_TOPIC {
@@ -658,6 +678,7 @@ mod tests {
             memory_store: "m".into(),
             train_bags: vec!["t".into()],
             scenes: None,
+            keyframes: None,
         };
         assert_eq!(
             planner_rules(&args),

@@ -21,14 +21,15 @@ use crate::embedded::{
     attach_predictions, blend, cot_text, detection_call, kinematic_plan, motion_plan,
     notable_objects, objects_from_json, prediction_call, EmbeddedParams, NotableObject, SeenObject,
 };
+use crate::finetune::{experience_text, motion_user_message};
 use crate::motion::{
     check_plausible, comfortable_stop, parse_motion_plan, waypoints_text, MotionLimits, Waypoints,
     WAYPOINTS,
 };
 use crate::openai::{
-    is_yes, module_function_prompt, module_question, motion_prompt, reasoning_prompt,
-    repair_prompt, split_reasoning, system_prompt, tool_prompt, tool_retry_prompt, Exchange,
-    OpenAiReasoner, ToolProtocol,
+    is_yes, module_function_prompt, module_question, reasoning_prompt, repair_prompt,
+    split_reasoning, system_prompt, tool_prompt, tool_retry_prompt, Exchange, OpenAiReasoner,
+    ToolProtocol,
 };
 use crate::plan::DrivingPlan;
 use crate::reflect::{reflect, ReflectionParams};
@@ -729,6 +730,34 @@ async fn embedded_tools(
     out
 }
 
+/// The functions whose answers, together, are the whole perception of a frame.
+const PERCEPTION_DUMP: [&str; 5] = [
+    "get_all_object_detections",
+    "get_all_future_trajectories",
+    "get_current_lane_divider",
+    "get_current_shoulder",
+    "get_nearest_pedestrian_crossing",
+];
+
+/// The whole perception of `frame` as prompt text (for an LLM without tool use).
+pub fn perception_dump(frame: &Frame, tf: TextFrame) -> String {
+    let registry = ToolRegistry::new(ToolParams {
+        text_frame: tf,
+        ..ToolParams::default()
+    });
+    let texts: Vec<String> = PERCEPTION_DUMP
+        .iter()
+        .filter_map(|f| registry.call(frame, f, "{}").ok())
+        .map(|out| out.text)
+        .filter(|t| !t.is_empty())
+        .collect();
+    if texts.is_empty() {
+        String::new()
+    } else {
+        format!("*****Perception Results:*****\n{}\n", texts.join("\n"))
+    }
+}
+
 /// The experience-memory key of a keyframe as the planner queries it.
 pub fn experience_key(ego: &EgoState, tf: TextFrame) -> ExperienceKey {
     ExperienceKey {
@@ -786,14 +815,6 @@ fn poll_ready<F: Future>(f: F) -> F::Output {
         }
         std::thread::yield_now();
     }
-}
-
-fn experience_text(traj: &Waypoints, score: f64, tf: TextFrame) -> String {
-    format!(
-        "*****Past Driving Experience for Reference:*****\nMost similar driving experience from memory with confidence score: {}:\nThe planned trajectory in this experience for your reference:\n{}\n",
-        num(score),
-        waypoints_text(traj, tf)
-    )
 }
 
 async fn memory_stage(
@@ -999,6 +1020,17 @@ pub async fn plan_frame(
             });
         }
         p
+    } else if let Reasoner::OpenAi(_) = reasoner {
+        // the "all perception in the prompt" variant: no function choice, everything
+        let text = perception_dump(inputs.frame, tf);
+        steps.push(TraceStep::note(
+            "tools",
+            format!("tool use switched off: the whole perception goes into the prompt\n{text}"),
+        ));
+        Perception {
+            text,
+            objects: Vec::new(),
+        }
     } else {
         steps.push(TraceStep::note("tools", "tool use switched off"));
         Perception::default()
@@ -1166,12 +1198,7 @@ pub async fn plan_frame(
                 t
             }
         };
-        let user = format!(
-            "{ego_prompt}{}{}*****Reasoning:*****\n{reasoning}\n{}",
-            perception.text,
-            recall.text,
-            motion_prompt()
-        );
+        let user = motion_user_message(&ego_prompt, &perception.text, &recall.text, &reasoning);
         let msgs = vec![Message::system(system_prompt(tf)), Message::user(user)];
         let limits = &cfg.limits;
         let parsed = ask_valid(

@@ -428,3 +428,23 @@ async fn the_per_module_protocol_asks_each_module_and_offers_only_its_functions(
     assert_eq!(out.source, Source::Llm, "{}", out.reason);
     server.shutdown().await;
 }
+
+#[tokio::test]
+async fn with_the_tool_library_off_the_whole_perception_goes_into_the_prompt() {
+    let server = ScriptedServer::start(good_script()).await.unwrap();
+    let mut cfg = config();
+    cfg.switches.tools = false;
+    let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
+    let reqs = server.requests();
+    // no tool-use call: reasoning and motion only
+    assert_eq!(reqs.len(), 2);
+    assert_eq!(out.llm_calls, 2);
+    assert_eq!(out.tool_calls, 0);
+    assert!(reqs.iter().all(|r| offered_tools(r).is_empty()));
+    let prompt = reqs[1].last_user().unwrap();
+    assert!(prompt.contains("*****Perception Results:*****"), "{prompt}");
+    // the parked car (id 7) is described without being asked for
+    assert!(prompt.contains("car") && prompt.contains('7'), "{prompt}");
+    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    server.shutdown().await;
+}
