@@ -45,6 +45,7 @@ REASONING = (
 # keyframes near that speed, rejected (counted, then the embedded plan) for the others
 MOTION = "[(0.00,3.00),(0.00,6.00),(0.00,9.00),(0.00,12.00),(0.00,15.00),(0.00,18.00)]"
 CALL_TOOL = "/agent_driver/call_tool"
+KEY_VAR = "AGENT_DRIVER_E2E_LLM_KEY"
 STAGES = ["ego", "tools", "memory", "reasoning", "motion_plan", "reflection"]
 
 
@@ -141,12 +142,16 @@ def check_demo(proc: subprocess.CompletedProcess | None, returncode: int, stdout
     assert "agent_driver-openai" in stdout, stdout
 
 
-def run_demo(out: Path, server: ScriptedServer, domain_id: int, scenes: int = 1, extra: list[str] = ()) -> None:
-    proc = subprocess.run(
-        demo_cmd(out, server, domain_id, scenes, list(extra)),
-        cwd=REPO, capture_output=True, text=True, timeout=900,
-    )
+def run_demo(out: Path, server: ScriptedServer, domain_id: int, scenes: int = 1, extra: list[str] = (),
+             key: str | None = None) -> str:
+    cmd = demo_cmd(out, server, domain_id, scenes, list(extra))
+    env = dict(os.environ)
+    if key is not None:
+        cmd += ["--llm-api-key-env", KEY_VAR]
+        env[KEY_VAR] = key
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900, env=env)
     check_demo(proc, proc.returncode, proc.stdout, proc.stderr)
+    return proc.stdout + proc.stderr
 
 
 def keyframes_in(bag: Path) -> int:
@@ -193,8 +198,15 @@ def one_plan_per_keyframe(out: Path) -> tuple[list, dict]:
 def test_the_openai_reasoner_plans_every_frame_through_the_services(server_factory, tmp_path: Path) -> None:
     server = server_factory(good_script())
     out = tmp_path / "good"
-    run_demo(out, server, domain_id=80)
+    key = "sk-e2e-" + os.urandom(12).hex()
+    printed = run_demo(out, server, domain_id=80, key=key)
     plans, traces = one_plan_per_keyframe(out)
+    # the key went to the server, and nowhere else: not in any log, bag or printed line
+    assert all(r["headers"].get("authorization") == f"Bearer {key}" for r in server.requests())
+    assert key not in printed
+    for f in out.rglob("*"):
+        if f.is_file():
+            assert key.encode() not in f.read_bytes(), f
     # the server saw exactly the calls the planner counted, at most 4 per frame
     requests = server.requests()
     assert len(requests) == sum(p.llm_calls for p in plans)

@@ -147,7 +147,8 @@ def check_keyframe(keyframe, path, traj, plan, trace):
     # nothing serves tools or memory here: the in-process fallbacks are named
     assert "used in-process tool library" in plan["reason"], plan["reason"]
     assert "used built-in traffic rules" in plan["reason"], plan["reason"]
-    assert [s["stage"] for s in plan["latencies"]][:7] == STAGES, plan["latencies"]
+    # the graph's share (keyframe sync, queue), then the chain's stages in order
+    assert [s["stage"] for s in plan["latencies"]] == ["sync", "queue", *STAGES], plan["latencies"]
     assert all(math.isfinite(s["seconds"]) and s["seconds"] >= 0 for s in plan["latencies"])
 
     assert len(path["poses"]) == 6

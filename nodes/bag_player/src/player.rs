@@ -72,6 +72,9 @@ pub struct Summary {
     pub lockstep_matched: u64,
     /// Waits that ended by timeout.
     pub lockstep_timeouts: u64,
+    /// Seconds from a keyframe's last message to its PlanResult, per matched wait: the
+    /// whole graph's latency (adapters, planner, its service calls, DDS both ways).
+    pub lockstep_latencies: Vec<f64>,
     /// Writes that failed (the message was not sent).
     pub publish_errors: u64,
     /// Complete passes over the bag.
@@ -100,7 +103,19 @@ impl fmt::Display for Summary {
             self.publish_errors,
             if self.damage.is_empty() { "no" } else { "yes" },
             if self.interrupted { " interrupted" } else { "" },
-        )
+        )?;
+        if !self.lockstep_latencies.is_empty() {
+            let mut v = self.lockstep_latencies.clone();
+            v.sort_by(f64::total_cmp);
+            let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+            write!(
+                f,
+                " lockstep_latency_ms_median={:.2} lockstep_latency_ms_p99={:.2}",
+                rank(0.5) * 1e3,
+                rank(0.99) * 1e3
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -403,6 +418,7 @@ impl Run<'_> {
         let Some(plans) = self.plans else {
             return false;
         };
+        let waited_from = tokio::time::Instant::now();
         let mut rx = plans.rx.lock().await;
         self.summary.lockstep_waits += 1;
         let deadline = tokio::time::Instant::now() + self.opts.lockstep_timeout;
@@ -411,6 +427,9 @@ impl Run<'_> {
         loop {
             if self.seen.remove(&stamp) {
                 self.summary.lockstep_matched += 1;
+                self.summary
+                    .lockstep_latencies
+                    .push(waited_from.elapsed().as_secs_f64());
                 return false;
             }
             tokio::select! {

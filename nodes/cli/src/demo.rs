@@ -62,6 +62,10 @@ pub struct DemoArgs {
     /// Model name at that endpoint (with `--reasoner openai`).
     #[arg(long)]
     pub llm_model: Option<String>,
+    /// Name of the environment variable holding the endpoint's API key (the key itself
+    /// is never an argument, a parameter, a log line or a bag entry).
+    #[arg(long, value_name = "VAR")]
+    pub llm_api_key_env: Option<String>,
     /// Extra parameter rules for the nodes, `[NODE:]NAME:=VALUE` (repeatable).
     #[arg(short = 'p', long = "param", value_name = "RULE")]
     pub params: Vec<String>,
@@ -502,6 +506,7 @@ fn run_worker(
     let stdout = child.stdout.take().context("player stdout")?;
     let mut last_done = 0;
     let mut timeouts = 0;
+    let mut latency = None;
     for line in BufReader::new(stdout).lines().map_while(Result::ok) {
         let _ = writeln!(log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
         if let Some(done) = parse_keyframe_progress(&line) {
@@ -510,6 +515,9 @@ fn run_worker(
         }
         if line.contains("lockstep timeout") {
             timeouts += 1;
+        }
+        if let Some(at) = line.find("lockstep_latency_ms_median=") {
+            latency = Some(line[at..].to_string());
         }
     }
     let status = child.wait().context("waiting for bag_player")?;
@@ -524,6 +532,10 @@ fn run_worker(
             "bag_player failed ({status}); see {}",
             w.dir.join("player.log").display()
         );
+    }
+    if let Some(l) = latency {
+        // keyframe's last input published -> its PlanResult back, through the graph
+        eprintln!("\ndemo: worker {}: {l}", w.index);
     }
     if timeouts > 0 {
         eprintln!(
@@ -562,6 +574,9 @@ fn planner_rules(args: &DemoArgs) -> Vec<String> {
     }
     if let Some(model) = &args.llm_model {
         rules.push(format!("planner:llm.model:={model}"));
+    }
+    if let Some(var) = &args.llm_api_key_env {
+        rules.push(format!("planner:llm.api_key_env:={var}"));
     }
     rules.extend(args.params.iter().cloned());
     rules
@@ -667,6 +682,7 @@ mod tests {
             reasoner: "openai".into(),
             llm_base_url: Some("http://127.0.0.1:8080/v1".into()),
             llm_model: Some("m".into()),
+            llm_api_key_env: None,
             params: vec!["tool_server:ring_size:=5".into()],
             bin_dir: None,
             params_dir: "params".into(),

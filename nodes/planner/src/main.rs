@@ -196,7 +196,8 @@ fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
 
 /// Keyframes waiting for the worker.
 struct Queue {
-    frames: Mutex<VecDeque<Keyframe>>,
+    /// Keyframes with the instant they were released by the assembler.
+    frames: Mutex<VecDeque<(Keyframe, Instant)>>,
     wake: tokio::sync::Notify,
     busy: AtomicBool,
     skip: bool,
@@ -218,7 +219,7 @@ impl Queue {
             return;
         }
         while q.len() >= self.size {
-            if let Some(old) = q.pop_front() {
+            if let Some((old, _)) = q.pop_front() {
                 self.dropped.inc();
                 tracing::warn!(
                     "keyframe {}.{:09} dropped: queue full ({} frames)",
@@ -228,12 +229,12 @@ impl Queue {
                 );
             }
         }
-        q.push_back(k);
+        q.push_back((k, Instant::now()));
         drop(q);
         self.wake.notify_one();
     }
 
-    fn pop(&self) -> Option<Keyframe> {
+    fn pop(&self) -> Option<(Keyframe, Instant)> {
         self.frames
             .lock()
             .unwrap_or_else(|p| p.into_inner())
@@ -448,7 +449,7 @@ async fn main() -> anyhow::Result<()> {
 
     let mut last_goal = Goal::Forward;
     loop {
-        let k = match queue.pop() {
+        let (k, released) = match queue.pop() {
             Some(k) => k,
             None => {
                 tokio::select! {
@@ -503,7 +504,11 @@ async fn main() -> anyhow::Result<()> {
             frame: &k.frame,
             missing: &k.missing,
         };
+        let queued = released.elapsed().as_secs_f64();
         let mut out = plan_frame(&inputs, &services, &reasoner, &cfg).await;
+        // the graph's share before the chain: waiting for the keyframe's parts, queueing
+        out.latencies
+            .splice(0..0, [("sync".to_string(), k.waited.as_secs_f64()), ("queue".to_string(), queued)]);
         if !out.reason.is_empty() {
             notes.push(out.reason.clone());
         }
