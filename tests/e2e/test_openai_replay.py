@@ -312,33 +312,30 @@ def test_a_killed_tool_server_is_replaced_in_process_until_it_is_back(server_fac
         demo_cmd(out, server, 83, scenes=3, extra=[]),
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    err: list[str] = []
-    progress = re.compile(r"(\d+)/(\d+) keyframes")
     killed = threading.Event()
+    player_log = out / "worker-0" / "player.log"
 
     def watch() -> None:
-        buf = ""
-        while True:
-            ch = proc.stderr.read(1)
-            if not ch:
-                return
-            buf += ch
-            if ch in "\r\n":
-                err.append(buf)
-                m = progress.search(buf)
-                buf = ""
-                if m and not killed.is_set() and int(m.group(1)) >= 5:
-                    pids = [p for p, n in descendants(proc.pid).items() if n == "tool_server"]
-                    for p in pids:
-                        os.kill(p, signal.SIGKILL)
-                    if pids:
-                        killed.set()
+        # the player's own progress lines (every 0.2 s) say when keyframe 5 is done
+        while proc.poll() is None and not killed.is_set():
+            try:
+                text = player_log.read_text()
+            except OSError:
+                text = ""
+            done = [int(m) for m in re.findall(r"bag_player: keyframe (\d+)/", text)]
+            if done and max(done) >= 5:
+                pids = [p for p, n in descendants(proc.pid).items() if n == "tool_server"]
+                for p in pids:
+                    os.kill(p, signal.SIGKILL)
+                if pids:
+                    killed.set()
+            time.sleep(0.05)
 
     t = threading.Thread(target=watch, daemon=True)
     t.start()
-    stdout, _ = proc.communicate(timeout=900)
+    stdout, stderr = proc.communicate(timeout=900)
     t.join(timeout=10)
-    check_demo(None, proc.returncode, stdout, "".join(err))
+    check_demo(None, proc.returncode, stdout, stderr)
     assert killed.is_set(), "the replay ended before the tool server could be killed"
     plans, traces = one_plan_per_keyframe(out)
     hit = [i for i, p in enumerate(plans) if "used in-process tool library" in p.reason]
