@@ -507,8 +507,13 @@ async fn main() -> anyhow::Result<()> {
         let queued = released.elapsed().as_secs_f64();
         let mut out = plan_frame(&inputs, &services, &reasoner, &cfg).await;
         // the graph's share before the chain: waiting for the keyframe's parts, queueing
-        out.latencies
-            .splice(0..0, [("sync".to_string(), k.waited.as_secs_f64()), ("queue".to_string(), queued)]);
+        out.latencies.splice(
+            0..0,
+            [
+                ("sync".to_string(), k.waited.as_secs_f64()),
+                ("queue".to_string(), queued),
+            ],
+        );
         if !out.reason.is_empty() {
             notes.push(out.reason.clone());
         }
