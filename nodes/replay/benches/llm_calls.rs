@@ -15,10 +15,9 @@
 use std::path::Path;
 
 use agent_driver_llm::{LlmClient, LlmConfig};
-use agent_driver_planner::access::{LocalMemory, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{ChainConfig, Reasoner};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
-use agent_driver_replay::ablate::setup;
+use agent_driver_replay::ablate::{plan_one_with, setup};
 use agent_driver_replay::latency::Spread;
 use agent_driver_replay::read_bag;
 use agent_driver_scripted_llm::{Match, Reply, Rule, Script, ScriptedServer};
@@ -105,24 +104,7 @@ fn main() -> anyhow::Result<()> {
         let (mut calls, mut tokens, mut bytes) = (Vec::new(), Vec::new(), Vec::new());
         let mut seen = 0;
         for f in &frames {
-            let memory = LocalMemory(&setup.memory);
-            let tools = LocalTools {
-                registry: &setup.registry,
-                frame: &f.frame,
-            };
-            let services = Services {
-                tools: &tools,
-                tools_fallback: None,
-                memory: &memory,
-                memory_fallback: None,
-            };
-            let inputs = FrameInputs {
-                stamp: &f.stamp,
-                ego: &f.ego,
-                frame: &f.frame,
-                missing: &[],
-            };
-            let out = rt.block_on(plan_frame(&inputs, &services, &reasoner, &cfg));
+            let out = plan_one_with(&rt, f, &setup, &cfg, &reasoner);
             let reqs = server.requests();
             let frame_bytes: usize = reqs[seen..].iter().map(|r| r.body.to_string().len()).sum();
             assert_eq!(reqs.len() - seen, out.llm_calls as usize);

@@ -212,6 +212,17 @@ pub fn plan_one(
     setup: &Setup,
     cfg: &ChainConfig,
 ) -> FrameOutcome {
+    plan_one_with(rt, f, setup, cfg, &Reasoner::Embedded)
+}
+
+/// Plans one keyframe with `reasoner`, in-process tool library and memory.
+pub fn plan_one_with(
+    rt: &tokio::runtime::Runtime,
+    f: &Keyframe,
+    setup: &Setup,
+    cfg: &ChainConfig,
+    reasoner: &Reasoner,
+) -> FrameOutcome {
     let memory = LocalMemory(&setup.memory);
     let tools = LocalTools {
         registry: &setup.registry,
@@ -229,7 +240,7 @@ pub fn plan_one(
         frame: &f.frame,
         missing: &[],
     };
-    rt.block_on(plan_frame(&inputs, &services, &Reasoner::Embedded, cfg))
+    rt.block_on(plan_frame(&inputs, &services, reasoner, cfg))
 }
 
 /// The outcomes as the plan set `agent_driver_eval` scores (what a plan bag would hold).
