@@ -92,7 +92,16 @@ pub enum MotionError {
         /// limit
         limit: f64,
     },
+    /// A step that turns back on the previous one (a car does not reverse within 0.5 s).
+    #[error("waypoint {step} turns back against the direction of travel")]
+    Backtrack {
+        /// waypoint index from 1
+        step: usize,
+    },
 }
+
+/// Steps shorter than this (m per 0.5 s) have no direction worth checking.
+const MIN_DIRECTED_STEP: f64 = 0.25;
 
 /// Checks finiteness and plausibility of `w` for an ego moving at `speed` m/s.
 pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<(), MotionError> {
@@ -140,6 +149,13 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
                 back: -p.x,
                 limit: lim.max_reverse,
             });
+        }
+        let (len, prev_len) = (step.x.hypot(step.y), prev_step.x.hypot(prev_step.y));
+        if len > MIN_DIRECTED_STEP
+            && prev_len > MIN_DIRECTED_STEP
+            && step.x * prev_step.x + step.y * prev_step.y < 0.0
+        {
+            return Err(MotionError::Backtrack { step: i + 1 });
         }
         if step.x.hypot(step.y) > 0.05 {
             prev_step = step;
@@ -244,7 +260,8 @@ mod tests {
                 "above the limit",
             ),
             ("[(0,2),(0,4),(3,6),(3,8),(3,10),(3,12)]", "sideways"),
-            ("[(0,-1),(0,-2),(0,-3),(0,-4),(0,-5),(0,-6)]", "behind"),
+            // backwards while driving forwards at 4 m/s
+            ("[(0,-1),(0,-2),(0,-3),(0,-4),(0,-5),(0,-6)]", "turns back"),
             ("[(0,2),(0,4),(0,6),(0,8),(0,10),(0,1e999)]", "finite"),
         ] {
             let e = parse_motion_plan(bad, tf, 4.0, &lim)
@@ -252,10 +269,44 @@ mod tests {
                 .to_string();
             assert!(e.contains(why), "{bad}: {e}");
         }
+        // backwards from standstill: further than a car reverses in 3 s
+        let e = parse_motion_plan("[(0,-1),(0,-2),(0,-3),(0,-4),(0,-5),(0,-6)]", tf, 0.0, &lim)
+            .unwrap_err();
+        assert!(e.to_string().contains("behind"), "{e}");
         // a jump from standstill is an acceleration error
         let e = parse_motion_plan("[(0,10),(0,20),(0,30),(0,40),(0,50),(0,60)]", tf, 0.0, &lim)
             .unwrap_err();
         assert!(matches!(e, MotionError::Accel { step: 1, .. }), "{e}");
+    }
+
+    #[test]
+    fn llm_replies_parse_around_prose_and_fail_on_reordered_nan_unicode_and_huge() {
+        let lim = MotionLimits::default();
+        let tf = TextFrame::Paper;
+        let list = "[(0,2),(0,4),(0,6),(0,8),(0,10),(0,12)]";
+        // prose around the list, as chat models write it, is fine
+        let w = parse_motion_plan(
+            &format!("Planned Trajectory:\n{list}\nDone."),
+            tf,
+            4.0,
+            &lim,
+        )
+        .unwrap();
+        assert_eq!(w[5], Vec2::new(12.0, 0.0));
+        for bad in [
+            // the same points out of order: back and forth
+            "[(0,2),(0,6),(0,4),(0,8),(0,12),(0,10)]",
+            "[(0,2),(0,4),(0,6),(0,8),(0,12),(0,10)]",
+            "[(0,2),(0,4),(0,6),(0,8),(0,10),(0,NaN)]",
+            "[(0,2),(0,4),(0,6),(0,8),(0,10),(0,１２)]",
+            "[(0,2),(0,4),(0,6),(0,8),(0,10),(0,1e300)]",
+            "[(0,2),(0,4),(0,6),(0,8),(0,10),(0,123456789012345678901234567890)]",
+        ] {
+            assert!(
+                parse_motion_plan(bad, tf, 4.0, &lim).is_err(),
+                "{bad} accepted"
+            );
+        }
     }
 
     #[test]
