@@ -758,12 +758,14 @@ pub fn perception_dump(frame: &Frame, tf: TextFrame) -> String {
     }
 }
 
-/// The experience-memory key of a keyframe as the planner queries it.
-pub fn experience_key(ego: &EgoState, tf: TextFrame) -> ExperienceKey {
+/// The experience-memory key of a keyframe as the planner queries it: always in the
+/// paper's convention (as the reference's records and `memory build` store it), whatever
+/// text frame the prompts use, so a store serves planners of either convention.
+pub fn experience_key(ego: &EgoState) -> ExperienceKey {
     ExperienceKey {
-        ego: ego.vector(tf).to_vec(),
+        ego: ego.vector(TextFrame::Paper).to_vec(),
         goal: ego.goal.one_hot().to_vec(),
-        history: ego.history_vector(tf).to_vec(),
+        history: ego.history_vector(TextFrame::Paper).to_vec(),
     }
 }
 
@@ -800,7 +802,7 @@ pub fn describe_keyframe(
     let stamp = Time::default();
     let perception = poll_ready(embedded_tools(&stamp, ego, tf, p, &mut caller, &mut steps));
     (
-        experience_key(ego, tf),
+        experience_key(ego),
         scenario_text(&ego.prompt(tf), &perception.text),
     )
 }
@@ -826,7 +828,7 @@ async fn memory_stage(
     reasons: &mut Vec<String>,
 ) -> Recall {
     let tf = cfg.text_frame;
-    let key = experience_key(inputs.ego, tf);
+    let key = experience_key(inputs.ego);
     let req = QueryMemoryRequest {
         stamp: inputs.stamp.clone(),
         context,

@@ -217,7 +217,7 @@ impl Exporter {
     /// nearest experience that is not the keyframe's own record (which would give the
     /// answer away when exporting the bag the store was built from).
     fn memory_text(&self, k: &Keyframe, context: String) -> Result<String, ExampleError> {
-        let key = experience_key(&k.ego, self.tools.text_frame);
+        let key = experience_key(&k.ego);
         let req = QueryMemoryRequest {
             stamp: k.stamp.clone(),
             context,

@@ -137,7 +137,7 @@ fn a_store_of_the_same_bag_never_gives_a_keyframe_its_own_record() {
     // so without the exclusion nearly every experience would be the answer
     let mut nearest_is_self = 0;
     for k in with_future(&frames) {
-        let key = agent_driver_planner::experience_key(&k.ego, TextFrame::Paper);
+        let key = agent_driver_planner::experience_key(&k.ego);
         let hits = e
             .memory()
             .store()
