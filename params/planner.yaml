@@ -10,7 +10,7 @@ planner:
       policy: queue               # queue: bounded, oldest dropped | skip: drop frames while busy
       size: 4
     deadlines:                    # per stage, milliseconds
-      tools_ms: 1500
+      tools_ms: 1500              # with reasoner openai this includes the LLM's tool-choice calls: raise it (e.g. 20000)
       memory_ms: 1000
       reasoning_ms: 20000
       motion_ms: 20000
