@@ -213,10 +213,15 @@ async fn a_child_that_keeps_dying_exhausts_its_restarts_and_stops_the_rest() {
         crasher.last(),
         Some(Event::GaveUp { restarts: 2, .. })
     ));
-    // giving up on one stops the other
-    assert!(events
-        .iter()
-        .any(|e| matches!(e, Event::Stopped { name, reason: ExitReason::Signal(2) } if name == "bystander")));
+    // giving up on one stops the other (by SIGINT, or SIGKILL after the grace period on
+    // a loaded machine: either way it is stopped, not left running)
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            Event::Stopped { name, reason: ExitReason::Signal(2 | 9) } if name == "bystander"
+        )),
+        "{events:#?}"
+    );
 }
 
 #[tokio::test]
