@@ -15,7 +15,7 @@ use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::access::{AccessError, LocalTools, MemoryAccess, ToolAccess, ToolReply};
+use crate::access::{poll_ready, AccessError, LocalTools, MemoryAccess, ToolAccess, ToolReply};
 use crate::ego::EgoState;
 use crate::embedded::{
     attach_predictions, blend, cot_text, detection_call, kinematic_plan, motion_plan,
@@ -159,39 +159,6 @@ impl LlmCount {
     }
 }
 
-/// Records one LLM exchange: the prompt messages not yet recorded, then the reply.
-fn trace_exchange(stage: &str, prompt: &[Message], x: &Exchange, steps: &mut Vec<TraceStep>) {
-    for m in prompt {
-        steps.push(TraceStep {
-            stage: stage.into(),
-            role: match m.role {
-                agent_driver_llm::Role::System => "system",
-                agent_driver_llm::Role::User => "user",
-                agent_driver_llm::Role::Assistant => "assistant",
-                agent_driver_llm::Role::Tool => "tool",
-            }
-            .into(),
-            text: m.content.clone().unwrap_or_default(),
-            ok: true,
-            ..TraceStep::default()
-        });
-    }
-    let mut text = x.text.clone();
-    for (_, name, args) in &x.calls {
-        text.push_str(&format!("\ncall {name}({args})"));
-    }
-    steps.push(TraceStep {
-        stage: stage.into(),
-        role: "assistant".into(),
-        text,
-        ok: true,
-        duration: x.duration,
-        prompt_tokens: x.prompt_tokens,
-        completion_tokens: x.completion_tokens,
-        ..TraceStep::default()
-    });
-}
-
 /// Asks, parses, and repairs once (if the frame's repair budget allows).
 #[allow(clippy::too_many_arguments)]
 async fn ask_valid<T>(
@@ -212,8 +179,8 @@ async fn ask_valid<T>(
         }
         let x = r.call(messages.clone(), Vec::new(), motion, left).await;
         let x = count.record(x)?;
-        trace_exchange(stage, &messages[recorded..], &x, steps);
-        recorded = messages.len();
+        recorded = trace_prompts(stage, &messages, recorded, steps);
+        trace_reply(stage, &x, steps);
         match parse(&x.text) {
             Ok(v) => return Ok((v, x.text)),
             Err(e) => {
@@ -257,9 +224,22 @@ fn trace_prompts(
     messages.len()
 }
 
-/// Records an LLM reply.
+/// Records an LLM reply (its tool calls appended as `call name(args)` lines).
 fn trace_reply(stage: &str, x: &Exchange, steps: &mut Vec<TraceStep>) {
-    trace_exchange(stage, &[], x, steps);
+    let mut text = x.text.clone();
+    for (_, name, args) in &x.calls {
+        text.push_str(&format!("\ncall {name}({args})"));
+    }
+    steps.push(TraceStep {
+        stage: stage.into(),
+        role: "assistant".into(),
+        text,
+        ok: true,
+        duration: x.duration,
+        prompt_tokens: x.prompt_tokens,
+        completion_tokens: x.completion_tokens,
+        ..TraceStep::default()
+    });
 }
 
 /// The tool conversation of one frame.
@@ -786,7 +766,21 @@ pub fn describe_keyframe(
     tools: &ToolParams,
     p: &EmbeddedParams,
 ) -> (ExperienceKey, String) {
-    let tf = tools.text_frame;
+    let (text, _) = local_embedded_perception(ego, frame, tools, p);
+    (
+        experience_key(ego),
+        scenario_text(&ego.prompt(tools.text_frame), &text),
+    )
+}
+
+/// The embedded tool stage on `frame` with the tool library in this process: the
+/// perception text of the prompt and the objects it found.
+pub(crate) fn local_embedded_perception(
+    ego: &EgoState,
+    frame: &Frame,
+    tools: &ToolParams,
+    p: &EmbeddedParams,
+) -> (String, Vec<SeenObject>) {
     let registry = ToolRegistry::new(tools.clone());
     let local = LocalTools {
         registry: &registry,
@@ -800,23 +794,15 @@ pub fn describe_keyframe(
     };
     let mut steps = Vec::new();
     let stamp = Time::default();
-    let perception = poll_ready(embedded_tools(&stamp, ego, tf, p, &mut caller, &mut steps));
-    (
-        experience_key(ego),
-        scenario_text(&ego.prompt(tf), &perception.text),
-    )
-}
-
-/// Runs a future that never waits (in-process tools) to completion.
-fn poll_ready<F: Future>(f: F) -> F::Output {
-    let mut f = std::pin::pin!(f);
-    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
-    loop {
-        if let std::task::Poll::Ready(v) = f.as_mut().poll(&mut cx) {
-            return v;
-        }
-        std::thread::yield_now();
-    }
+    let perception = poll_ready(embedded_tools(
+        &stamp,
+        ego,
+        tools.text_frame,
+        p,
+        &mut caller,
+        &mut steps,
+    ));
+    (perception.text, perception.objects)
 }
 
 async fn memory_stage(

@@ -6,13 +6,10 @@
 //! from them; its tests check the user message against the prompt the chain really sends.
 
 use agent_driver_tools::textframe::{num, TextFrame};
-use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
+use agent_driver_tools::{Frame, ToolParams};
 
 use crate::ego::EgoState;
-use crate::embedded::{
-    attach_predictions, cot_text, detection_call, notable_objects, objects_from_json,
-    prediction_call, EmbeddedParams, SeenObject,
-};
+use crate::embedded::{cot_text, notable_objects, EmbeddedParams, SeenObject};
 use crate::motion::{waypoints_text, Waypoints};
 use crate::openai::motion_prompt;
 use crate::plan::DrivingPlan;
@@ -28,38 +25,16 @@ pub struct Perceived {
 }
 
 /// The embedded tool stage on `frame`, in-process: the rule-chosen detection query, the
-/// predictions of what it found, the shoulder distances (the calls and the text are the
-/// chain's, which [`crate::describe_keyframe`] runs too).
+/// predictions of what it found, the shoulder distances (the chain's own stage, which
+/// [`crate::describe_keyframe`] runs too).
 pub fn embedded_perception(
     ego: &EgoState,
     frame: &Frame,
     tools: &ToolParams,
     p: &EmbeddedParams,
 ) -> Perceived {
-    let tf = tools.text_frame;
-    let registry = ToolRegistry::new(tools.clone());
-    let mut out = Perceived::default();
-    let mut texts = Vec::new();
-    let (name, args) = detection_call(ego, tf, p);
-    if let Ok(r) = registry.call(frame, &name, &args) {
-        out.objects = objects_from_json(&r.json, tf);
-        texts.push(r.text);
-    }
-    if let Some((name, args)) = prediction_call(&out.objects, p) {
-        if let Ok(r) = registry.call(frame, &name, &args) {
-            attach_predictions(&mut out.objects, &r.json, tf);
-            texts.push(r.text);
-        }
-    }
-    if p.ask_map {
-        if let Ok(r) = registry.call(frame, "get_current_shoulder", "{}") {
-            texts.push(r.text);
-        }
-    }
-    if !texts.is_empty() {
-        out.text = format!("*****Perception Results:*****\n{}\n", texts.join("\n"));
-    }
-    out
+    let (text, objects) = crate::chain::local_embedded_perception(ego, frame, tools, p);
+    Perceived { text, objects }
 }
 
 /// The ground-truth reasoning: the rule-based notable objects of `objects` and the

@@ -166,15 +166,7 @@ pub fn setup(train_bags: &[PathBuf], commonsense: &Path) -> Result<Setup> {
     .context("opening the experience store")?;
     let rules = Commonsense::load_dir(commonsense)
         .with_context(|| format!("loading commonsense rules from {}", commonsense.display()))?;
-    let memory = Memory::new(
-        rules,
-        store,
-        None,
-        MemoryConfig {
-            rerank_enabled: false,
-            ..MemoryConfig::default()
-        },
-    )?;
+    let memory = offline_memory(rules, store)?;
     Ok(Setup {
         registry: ToolRegistry::new(ToolParams::default()),
         memory,
@@ -195,6 +187,20 @@ pub fn plan_keyframes(
         .iter()
         .map(|f| plan_one(&rt, f, setup, cfg))
         .collect())
+}
+
+/// A memory of `rules` and `store` without an LLM (no stage-two re-ranking), as the
+/// in-process tools of this crate use it.
+pub fn offline_memory(rules: Commonsense, store: ExperienceStore) -> Result<Memory> {
+    Ok(Memory::new(
+        rules,
+        store,
+        None,
+        MemoryConfig {
+            rerank_enabled: false,
+            ..MemoryConfig::default()
+        },
+    )?)
 }
 
 /// The runtime [`plan_one`] wants (current thread, timers on).

@@ -14,9 +14,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use agent_driver_interfaces::agent_driver_msgs::srv::QueryMemoryRequest;
-use agent_driver_memory::{
-    Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions, DEFAULT_HISTORY_DIM,
-};
+use agent_driver_memory::{Commonsense, ExperienceStore, Memory, OpenOptions, DEFAULT_HISTORY_DIM};
+use agent_driver_planner::access::poll_ready;
 use agent_driver_planner::chain::{experience_key, scenario_text};
 use agent_driver_planner::embedded::EmbeddedParams;
 use agent_driver_planner::finetune::{
@@ -155,16 +154,7 @@ impl Exporter {
             },
         )
         .with_context(|| format!("opening the experience store {}", path.display()))?;
-        let memory = Memory::new(
-            rules,
-            store,
-            None,
-            MemoryConfig {
-                rerank_enabled: false,
-                ..MemoryConfig::default()
-            },
-        )?;
-        let mut e = Exporter::with_memory(text_frame, memory);
+        let mut e = Exporter::with_memory(text_frame, crate::ablate::offline_memory(rules, store)?);
         e._dir = dir;
         Ok(e)
     }
@@ -246,18 +236,6 @@ impl Exporter {
             }
         }
         Ok(text)
-    }
-}
-
-/// Runs a future that never waits (the memory without re-ranking) to completion.
-fn poll_ready<F: std::future::Future>(f: F) -> F::Output {
-    let mut f = std::pin::pin!(f);
-    let mut cx = std::task::Context::from_waker(std::task::Waker::noop());
-    loop {
-        if let std::task::Poll::Ready(v) = f.as_mut().poll(&mut cx) {
-            return v;
-        }
-        std::thread::yield_now();
     }
 }
 
