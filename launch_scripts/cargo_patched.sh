@@ -1,36 +1,64 @@
 #!/usr/bin/env bash
 # cargo_patched.sh CARGO-ARGS...
 #
-# Runs cargo with RustDDS's preemptive-ACKNACK fix (patches/rustdds-*.patch) so that a
-# fresh Fast DDS / rclpy client's first service call is answered in milliseconds, not
-# after Fast DDS's 3 s heartbeat period. No third-party source is committed: the crate
-# is copied from the cargo registry into target/, patched there, and used through a
-# command-line [patch.crates-io] entry. Builds land in target/rustdds-patched so they
-# never mix with stock builds, and Cargo.lock is left exactly as committed.
+# Runs cargo with our RustDDS fixes (every launch_scripts/patches/rustdds-<version>-*.patch,
+# applied in name order), e.g. the preemptive-ACKNACK fix that gets a fresh Fast DDS /
+# rclpy client's first service call answered in milliseconds, not after Fast DDS's 3 s
+# heartbeat period. No third-party source is committed: the crate is copied from the
+# cargo registry into target/, patched there, and used through a command-line
+# [patch.crates-io] entry. Builds land in target/rustdds-patched so they never mix with
+# stock builds, and Cargo.lock is left exactly as committed.
 # A plain `cargo build` (without this script) still works, with stock RustDDS.
+#
+# Overlapping runs are safe: the patched copy is made under a lock, and Cargo.lock is
+# restored from a copy of its stock form (saved only while it is stock), so one run can
+# never save another run's patched lock and "restore" that.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 version=0.15.1
-patch_file="$root/launch_scripts/patches/rustdds-$version-preemptive-acknack.patch"
+mapfile -t patch_files < <(find "$root/launch_scripts/patches" -maxdepth 1 -name "rustdds-$version-*.patch" | LC_ALL=C sort)
+[ ${#patch_files[@]} -gt 0 ] || { echo "cargo_patched.sh: no launch_scripts/patches/rustdds-$version-*.patch" >&2; exit 1; }
 dest="$root/target/patched-src/rustdds-$version"
 stamp="$dest/.agent_driver_patch.sha256"
-want=$(sha256sum "$patch_file" | cut -d' ' -f1)
+want=$(cat "${patch_files[@]}" | sha256sum | cut -d' ' -f1)
+mkdir -p "$root/target"
+lockfile="$root/target/.cargo_patched.lock"
+stock_lock="$root/target/Cargo.lock.stock"
 
-if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  cargo fetch --locked -q
-  src=$(find "${CARGO_HOME:-$HOME/.cargo}/registry/src" -maxdepth 2 -type d -name "rustdds-$version" | head -n 1)
-  [ -n "$src" ] || { echo "cargo_patched.sh: rustdds $version not in the cargo registry" >&2; exit 1; }
-  rm -rf "$dest"
-  mkdir -p "$(dirname "$dest")"
-  cp -r "$src" "$dest"
-  patch -s -p1 -d "$dest" < "$patch_file"
-  echo "$want" > "$stamp"
-fi
+# true when LOCKFILE takes rustdds from the registry (the committed, stock form)
+is_stock() { grep -A2 '^name = "rustdds"$' "$1" | grep -q '^source = "registry+'; }
 
-lock_backup=$(mktemp)
-cp Cargo.lock "$lock_backup"
-restore() { cp "$lock_backup" Cargo.lock; rm -f "$lock_backup"; }
+(
+  flock 9
+  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+    cargo fetch --locked -q
+    src=$(find "${CARGO_HOME:-$HOME/.cargo}/registry/src" -maxdepth 2 -type d -name "rustdds-$version" | head -n 1)
+    [ -n "$src" ] || { echo "cargo_patched.sh: rustdds $version not in the cargo registry" >&2; exit 1; }
+    rm -rf "$dest"
+    mkdir -p "$(dirname "$dest")"
+    cp -r "$src" "$dest"
+    for p in "${patch_files[@]}"; do
+      patch -s -p1 -d "$dest" < "$p" || { echo "cargo_patched.sh: $(basename "$p") does not apply" >&2; rm -rf "$dest"; exit 1; }
+    done
+    echo "$want" > "$stamp"
+  fi
+  if is_stock Cargo.lock; then
+    cp Cargo.lock "$stock_lock.tmp.$$" && mv "$stock_lock.tmp.$$" "$stock_lock"
+  elif [ ! -f "$stock_lock" ]; then
+    echo "cargo_patched.sh: Cargo.lock is not in its stock form and no stock copy is saved; 'git checkout Cargo.lock' restores it" >&2
+    exit 1
+  fi
+) 9>"$lockfile"
+
+restore() {
+  (
+    flock 9
+    if ! is_stock Cargo.lock; then
+      cp "$stock_lock" "Cargo.lock.tmp.$$" && mv "Cargo.lock.tmp.$$" Cargo.lock
+    fi
+  ) 9>"$lockfile"
+}
 trap restore EXIT
 export CARGO_TARGET_DIR="${AGENT_DRIVER_PATCHED_TARGET_DIR:-$root/target/rustdds-patched}"
 cargo --config "patch.crates-io.rustdds.path=\"$dest\"" "$@"
