@@ -6,6 +6,11 @@
 #
 #   tests/run_all.sh            everything
 #   tests/run_all.sh --quick    skip the slow real-LLM peer (llama.cpp build) step
+#   tests/run_all.sh --fresh    everything, as on a new machine: the working tree (tracked
+#                               and untracked-but-not-ignored files, so no .venv, build/
+#                               or target/) copied to a temporary directory, with an empty
+#                               pip cache and an empty CARGO_HOME, and run there
+#                               (--fresh --quick combines; --keep keeps the directory)
 #
 # Each step's output goes to the terminal; the last line sums up the steps.
 set -uo pipefail
@@ -13,7 +18,35 @@ repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$repo"
 netns_run=$(cd "$repo/../shared/tools" 2>/dev/null && pwd)/netns-run
 quick=0
-[ "${1:-}" = "--quick" ] && quick=1
+fresh=0
+keep=0
+for a in "$@"; do
+  case "$a" in
+    --quick) quick=1 ;;
+    --fresh) fresh=1 ;;
+    --keep) keep=1 ;;
+    *) echo "run_all.sh: unknown option $a (--quick, --fresh, --keep)" >&2; exit 2 ;;
+  esac
+done
+
+if [ $fresh -eq 1 ]; then
+  dir=$(mktemp -d "${TMPDIR:-/tmp}/agent_driver-fresh.XXXXXX")
+  echo "run_all: fresh run in $dir (nothing reused: venv, interface builds, cargo registry and target are new)"
+  mkdir -p "$dir/main" "$dir/pip-cache" "$dir/cargo-home"
+  # what a clone of this working tree holds; tracked files deleted in it are skipped
+  git -C "$repo" ls-files -z -co --exclude-standard \
+    | tar -C "$repo" --null --ignore-failed-read -T - -cf - 2>/dev/null | tar -C "$dir/main" -xf -
+  # shared/ beside the checkout, as on the project's machines (netns-run, reference)
+  [ -e "$repo/../shared" ] && ln -s "$(cd "$repo/../shared" && pwd)" "$dir/shared"
+  inner=()
+  [ $quick -eq 1 ] && inner+=(--quick)
+  start=$SECONDS
+  PIP_CACHE_DIR="$dir/pip-cache" CARGO_HOME="$dir/cargo-home" "$dir/main/tests/run_all.sh" "${inner[@]}"
+  status=$?
+  echo "run_all: fresh run took $((SECONDS - start)) s, exit $status"
+  if [ $keep -eq 0 ]; then rm -rf "$dir"; else echo "run_all: kept $dir"; fi
+  exit $status
+fi
 
 passed=0
 failed=0

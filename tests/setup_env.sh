@@ -30,8 +30,12 @@ fi
 stamp="$venv/.agent_driver_requirements.sha256"
 want=$(sha256sum "$req" | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  log "installing tests/requirements.txt (pip)"
-  "$venv/bin/python3" -m pip install --disable-pip-version-check -q -r "$req"
+  log "installing tests/requirements.txt (pip --no-deps: the file is the whole truth)"
+  "$venv/bin/python3" -m pip install --disable-pip-version-check -q --no-deps -r "$req"
+  # what the wheels declare must be in the file too (undeclared needs are caught by the
+  # interface build below, which runs from nothing on a fresh venv)
+  "$venv/bin/python3" -m pip check --disable-pip-version-check >&2 || {
+    log "tests/requirements.txt misses what the packages above declare (pip check)"; exit 1; }
   printf '%s\n' "$want" > "$stamp"
 else
   log "requirements unchanged, pip skipped"
