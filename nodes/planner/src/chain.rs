@@ -33,6 +33,7 @@ use crate::openai::{
 };
 use crate::plan::DrivingPlan;
 use crate::reflect::{reflect, ReflectionParams};
+use crate::safety::{publish_safe_plan, CandidateKind, FlaggedPlan};
 use agent_driver_llm::{Message, Tool};
 
 /// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
@@ -805,6 +806,27 @@ pub(crate) fn local_embedded_perception(
     (perception.text, perception.objects)
 }
 
+/// The embedded reasoner's own plan for a frame the LLM planned: its tool selection on
+/// the in-process tool library over the planner's frame (with the tool library or the
+/// chain of thought switched off it sees no objects, as the embedded reasoner then does).
+fn own_embedded_plan(
+    ego: &EgoState,
+    frame: &Frame,
+    base: &Waypoints,
+    cfg: &ChainConfig,
+) -> Waypoints {
+    let objects = if cfg.switches.tools && cfg.switches.chain_of_thought {
+        let tools = ToolParams {
+            text_frame: cfg.text_frame,
+            ..ToolParams::default()
+        };
+        local_embedded_perception(ego, frame, &tools, &cfg.embedded).1
+    } else {
+        Vec::new()
+    };
+    motion_plan(ego, base, &objects, &cfg.embedded).0
+}
+
 async fn memory_stage(
     inputs: &FrameInputs<'_>,
     services: &Services<'_>,
@@ -1221,7 +1243,7 @@ pub async fn plan_frame(
         t_motion + t.elapsed().as_secs_f64(),
     ));
 
-    // 7. self-reflection
+    // 7. self-reflection, then never a flagged plan while a clear one is at hand
     let t = Instant::now();
     let before_reflection = waypoints;
     let (mut collided_before, mut collided_after) = (false, false);
@@ -1230,31 +1252,79 @@ pub async fn plan_frame(
         collided_before = r.collided_before;
         collided_after = r.collided_after;
         let mut detail = r.detail.clone();
-        if r.optimised && r.waypoints != waypoints {
-            match check_plausible(&r.waypoints, speed, &cfg.limits) {
-                Ok(()) => {
-                    waypoints = r.waypoints;
-                    if source != Source::Fallback {
-                        source = Source::Reflected;
-                    }
-                    detail.push_str(&format!(
-                        "\nReflected Trajectory:\n{}",
-                        waypoints_text(&waypoints, tf)
-                    ));
+        if r.collided_before {
+            let planned_name = if source == Source::Llm {
+                "LLM plan"
+            } else if waypoints == planned {
+                "embedded plan"
+            } else {
+                "comfortable stop"
+            };
+            // the LLM planned: the embedded reasoner's own plan is a candidate
+            let embedded = match reasoner {
+                Reasoner::OpenAi(_) if source == Source::Llm => {
+                    Some(own_embedded_plan(ego, inputs.frame, &base, cfg))
                 }
-                Err(e) => {
-                    collided_after = collided_before;
-                    reasons.push(format!("reflection result rejected ({e}); kept the plan"));
-                }
+                _ => None,
+            };
+            let reflected = (r.optimised && r.waypoints != waypoints).then_some(r.waypoints);
+            let flagged = FlaggedPlan {
+                waypoints,
+                name: planned_name,
+                source,
+                reflected,
+                embedded,
+                stop: stop(),
+            };
+            let safe =
+                publish_safe_plan(&flagged, inputs.frame, speed, &cfg.limits, &cfg.reflection);
+            if let Some(w) = reflected {
+                detail.push_str(&format!(
+                    "\nReflected Trajectory:\n{}",
+                    waypoints_text(&w, tf)
+                ));
             }
+            waypoints = safe.published.waypoints;
+            source = safe.published.source;
+            collided_after = !safe.published.colliding.is_empty();
+            if matches!(
+                safe.published.kind,
+                CandidateKind::Embedded | CandidateKind::ComfortableStop
+            ) {
+                plan = sw
+                    .task_plan
+                    .then(|| DrivingPlan::label_future(ego.last_step(), &waypoints));
+            }
+            if let Some(why) = safe.reason {
+                reasons.push(why);
+            }
+            steps.push(TraceStep {
+                stage: "reflection".into(),
+                role: "note".into(),
+                text: detail,
+                ok: !r.collided_after,
+                ..TraceStep::default()
+            });
+            steps.push(TraceStep {
+                stage: if safe.published.kind == CandidateKind::Reflected {
+                    "reflection".into()
+                } else {
+                    "fallback".into()
+                },
+                role: "note".into(),
+                text: format!("{}\n{}", safe.note, waypoints_text(&waypoints, tf)),
+                ok: !collided_after,
+                ..TraceStep::default()
+            });
+        } else {
+            steps.push(TraceStep {
+                stage: "reflection".into(),
+                role: "note".into(),
+                text: detail,
+                ok: !collided_after,
+                ..TraceStep::default()
+            });
         }
-        steps.push(TraceStep {
-            stage: "reflection".into(),
-            role: "note".into(),
-            text: detail,
-            ok: !collided_after,
-            ..TraceStep::default()
-        });
     } else {
         steps.push(TraceStep::note(
             "reflection",
@@ -1448,8 +1518,18 @@ mod tests {
         assert_eq!(out.tool_calls, 0);
         assert!(out.plan.is_none());
         // constant velocity into the car: reflection flags it
-        assert!((out.waypoints[5].x - 30.0).abs() < 1e-6);
+        assert!((out.before_reflection[5].x - 30.0).abs() < 1e-6);
         assert!(out.collided_before);
+        // and it is not published while flagged, unless every candidate is
+        assert_eq!(out.collided_after, published_collides(&out, &frame, &cfg));
+        assert_ne!(out.waypoints, out.before_reflection);
+        if out.collided_after {
+            assert!(
+                out.reason.contains("every candidate is flagged"),
+                "{}",
+                out.reason
+            );
+        }
         assert!(out.steps.iter().any(|s| s.text == "tool use switched off"));
     }
 
@@ -1467,6 +1547,134 @@ mod tests {
         assert_eq!(out.source, Source::Fallback);
         assert!(out.reason.contains("comfortable stop"), "{}", out.reason);
         assert!(out.waypoints[5].x < 30.0 && out.waypoints[0].x > 0.0);
+    }
+
+    /// The plan published, re-checked with self-reflection's collision check.
+    fn published_collides(out: &FrameOutcome, frame: &Frame, cfg: &ChainConfig) -> bool {
+        !crate::reflect::colliding_steps(frame, &out.waypoints, &cfg.reflection).is_empty()
+    }
+
+    #[tokio::test]
+    async fn a_flagged_plan_with_an_implausible_reflection_becomes_a_clear_stop() {
+        // no chain of thought: constant velocity, 10 m/s into a car stopped 30 m ahead
+        let frame = frame_with_stopped_car(30.0);
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let mut cfg = ChainConfig::default();
+        cfg.switches.chain_of_thought = false;
+        // any sideways move of the optimisation is now implausible
+        cfg.limits.max_lateral_jump = 0.05;
+        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        assert!(out.collided_before);
+        assert!((out.before_reflection[5].x - 30.0).abs() < 1e-6);
+        assert!(
+            out.reason.starts_with("reflection result rejected (step")
+                && out.reason.ends_with("; published a comfortable stop"),
+            "{}",
+            out.reason
+        );
+        assert_eq!(out.source, Source::Fallback);
+        assert_eq!(out.waypoints, comfortable_stop(10.0, cfg.stop_decel));
+        assert!(!out.collided_after);
+        assert!(!published_collides(&out, &frame, &cfg));
+        assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
+        let plan = out.plan.expect("relabelled");
+        assert_eq!(
+            plan,
+            DrivingPlan::label_future(ego(10.0).last_step(), &out.waypoints)
+        );
+        let note = out
+            .steps
+            .iter()
+            .find(|s| s.stage == "fallback" && s.text.starts_with("published"))
+            .expect("fallback note");
+        assert!(
+            note.text
+                .starts_with("published a comfortable stop (clear)"),
+            "{}",
+            note.text
+        );
+        assert!(
+            note.text.contains("reflected plan: implausible"),
+            "{}",
+            note.text
+        );
+        assert!(note.ok);
+    }
+
+    #[tokio::test]
+    async fn a_clear_reflected_plan_is_published_as_before() {
+        // the car stands partly in the lane: the last waypoint clips it
+        let mut frame = frame_with_stopped_car(30.0);
+        if let Some(objects) = frame.objects.as_mut() {
+            objects[0].position.y = 1.7;
+        }
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let mut cfg = ChainConfig::default();
+        cfg.switches.chain_of_thought = false;
+        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        assert!(out.collided_before);
+        let r = reflect(&frame, &out.before_reflection, &cfg.reflection);
+        assert!(r.optimised && !r.collided_after, "{}", r.detail);
+        assert!(out.reason.is_empty(), "{}", out.reason);
+        assert_eq!(out.source, Source::Reflected);
+        assert_eq!(out.waypoints, r.waypoints);
+        assert!(!out.collided_after && !published_collides(&out, &frame, &cfg));
+    }
+
+    #[tokio::test]
+    async fn when_every_candidate_is_flagged_the_least_bad_is_still_published() {
+        // the ego sits inside a long obstacle: whatever it does, every waypoint collides
+        let mut frame = frame_with_stopped_car(10.0);
+        if let Some(objects) = frame.objects.as_mut() {
+            objects[0].length = 80.0;
+            objects[0].width = 30.0;
+        }
+        let registry = ToolRegistry::new(ToolParams::default());
+        let tools = LocalTools {
+            registry: &registry,
+            frame: &frame,
+        };
+        let cfg = ChainConfig::default();
+        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        assert!(out.collided_before && out.collided_after);
+        assert!(published_collides(&out, &frame, &cfg));
+        assert!(
+            out.reason.contains("; every candidate is flagged (")
+                && out.reason.contains("embedded plan: ")
+                && out.reason.contains("comfortable stop: ")
+                && out.reason.contains("; published the least bad: "),
+            "{}",
+            out.reason
+        );
+        // the least bad is one of the candidates, plausible, and named in the reason
+        let stop = comfortable_stop(10.0, cfg.stop_decel);
+        let named = if out.waypoints == stop {
+            "a comfortable stop ("
+        } else if out.waypoints == out.before_reflection {
+            "the embedded plan ("
+        } else {
+            "the reflected plan ("
+        };
+        assert!(
+            out.reason
+                .contains(&format!("published the least bad: {named}")),
+            "{named}: {}",
+            out.reason
+        );
+        assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
+        assert!(out.waypoints.iter().all(|p| p.is_finite()));
+        assert!(out
+            .steps
+            .iter()
+            .any(|s| s.role == "note" && !s.ok && s.text.starts_with("published ")));
     }
 
     #[test]

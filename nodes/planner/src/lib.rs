@@ -8,7 +8,8 @@
 //! - [`chain`]: the per-frame chain of stages with deadlines, trace and fallback;
 //! - [`embedded`]: the embedded (rule-based, offline) reasoner;
 //! - [`plan`], [`motion`]: the 31 driving plans and the six-waypoint motion plan, both
-//!   parsed strictly; [`reflect`]: self-reflection; [`output`]: the published messages.
+//!   parsed strictly; [`reflect`]: self-reflection; [`safety`]: the choice of a clear
+//!   plan after it; [`output`]: the published messages.
 //!
 //! The `planner` binary wires this to ROS 2. For the memory builder, [`describe_keyframe`]
 //! gives a keyframe's experience key and scenario text as the planner sees them, and
@@ -26,6 +27,7 @@ pub mod openai;
 pub mod output;
 pub mod plan;
 pub mod reflect;
+pub mod safety;
 pub mod sync;
 
 pub use chain::{

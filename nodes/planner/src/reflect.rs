@@ -1,4 +1,4 @@
 //! Self-reflection, as the planner calls it: `agent_driver_reflection` checks the motion
 //! plan for collisions and, when it flags, optimises the waypoints.
 
-pub use agent_driver_reflection::{reflect, ReflectionOutcome, ReflectionParams};
+pub use agent_driver_reflection::{colliding_steps, reflect, ReflectionOutcome, ReflectionParams};

@@ -11,7 +11,9 @@ use agent_driver_planner::chain::{
     plan_frame, ChainConfig, FrameInputs, FrameOutcome, Reasoner, Services, Source, StageDeadlines,
 };
 use agent_driver_planner::ego::{EgoState, Goal, OdomSample};
+use agent_driver_planner::motion::{check_plausible, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
+use agent_driver_planner::reflect::{colliding_steps, reflect};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_scripted_llm::{
     Match, RecordedRequest, Reply, ReplyBody, Rule, Script, ScriptedServer,
@@ -89,18 +91,21 @@ fn config() -> ChainConfig {
 }
 
 async fn run(reasoner: &Reasoner, cfg: &ChainConfig) -> FrameOutcome {
-    let frame = frame();
+    run_on(&frame(), reasoner, cfg).await
+}
+
+async fn run_on(frame: &Frame, reasoner: &Reasoner, cfg: &ChainConfig) -> FrameOutcome {
     let registry = ToolRegistry::new(ToolParams::default());
     let tools = LocalTools {
         registry: &registry,
-        frame: &frame,
+        frame,
     };
     let ego = ego(10.0);
     let stamp = Time::default();
     let inputs = FrameInputs {
         stamp: &stamp,
         ego: &ego,
-        frame: &frame,
+        frame,
         missing: &[],
     };
     let services = Services {
@@ -446,5 +451,91 @@ async fn with_the_tool_library_off_the_whole_perception_goes_into_the_prompt() {
     // the parked car (id 7) is described without being asked for
     assert!(prompt.contains("car") && prompt.contains('7'), "{prompt}");
     assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    server.shutdown().await;
+}
+
+/// The car of [`frame`] parked 20 m ahead: the scripted straight plan at 10 m/s (30 m in
+/// 3 s) drives into it, the embedded plan stops behind it.
+fn parked_car_ahead() -> Frame {
+    let mut f = frame();
+    if let Some(objects) = f.objects.as_mut() {
+        objects[0].position = Vec2::new(20.0, 0.2);
+    }
+    f
+}
+
+/// The published plan is what the planner's own checks call clear, and it is the
+/// embedded reasoner's plan for the same frame.
+async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig) {
+    assert_eq!(out.source, Source::Fallback, "{}", out.reason);
+    assert!(out.collided_before && !out.collided_after, "{}", out.reason);
+    assert!(
+        colliding_steps(f, &out.waypoints, &cfg.reflection).is_empty(),
+        "published plan flagged: {:?}",
+        out.waypoints
+    );
+    assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
+    // what the LLM proposed is what reflection flagged
+    assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
+    assert!(!colliding_steps(f, &out.before_reflection, &cfg.reflection).is_empty());
+    let embedded = run_on(f, &Reasoner::Embedded, cfg).await;
+    assert_eq!(out.waypoints, embedded.before_reflection);
+    assert!(
+        out.reason.ends_with("; published the embedded plan"),
+        "{}",
+        out.reason
+    );
+    let note = out
+        .steps
+        .iter()
+        .find(|s| {
+            s.stage == "fallback" && s.text.starts_with("published the embedded plan (clear)")
+        })
+        .expect("a note naming the published candidate");
+    assert!(note.text.contains("LLM plan: collides at"), "{}", note.text);
+}
+
+#[tokio::test]
+async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_the_embedded_plan() {
+    let server = ScriptedServer::start(good_script()).await.unwrap();
+    let f = parked_car_ahead();
+    let mut cfg = config();
+    // one Newton step: the optimised plan moves, but not out of the car
+    cfg.reflection.max_iterations = 1;
+    let r = reflect(
+        &f,
+        &std::array::from_fn(|i| Vec2::new(5.0 * (i + 1) as f64, 0.0)),
+        &cfg.reflection,
+    );
+    assert!(r.optimised && r.collided_after, "{}", r.detail);
+    let out = run_on(&f, &reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
+    assert!(
+        out.reason
+            .starts_with("reflection result still collides at "),
+        "{}",
+        out.reason
+    );
+    assert_embedded_plan_published(&f, &out, &cfg).await;
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn an_implausible_reflection_of_an_llm_plan_gives_the_embedded_plan() {
+    let server = ScriptedServer::start(good_script()).await.unwrap();
+    let f = parked_car_ahead();
+    let mut cfg = config();
+    // straight plans stay plausible; the optimisation's sideways move does not
+    cfg.limits = MotionLimits {
+        max_lateral_jump: 0.05,
+        ..MotionLimits::default()
+    };
+    let out = run_on(&f, &reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
+    assert!(
+        out.reason.starts_with("reflection result rejected (step "),
+        "{}",
+        out.reason
+    );
+    assert!(out.reason.contains("sideways"), "{}", out.reason);
+    assert_embedded_plan_published(&f, &out, &cfg).await;
     server.shutdown().await;
 }

@@ -6,6 +6,8 @@ use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
 use agent_driver_eval::{aggregate, score_baseline, score_plans, Baseline, Metrics};
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::motion::check_plausible;
+use agent_driver_planner::reflect::{colliding_steps, reflect};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 
@@ -38,6 +40,7 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
         .unwrap();
     let mut plans = PlanSet::default();
     let (mut plan_agree, mut labelled, mut notes, mut reflected) = (0, 0, 0, 0);
+    let (mut changed, mut all_flagged) = (0, 0);
     for f in &frames {
         let tools = LocalTools {
             registry: &registry,
@@ -69,6 +72,36 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
         if out.source == agent_driver_planner::Source::Reflected {
             reflected += 1;
         }
+        // the published plan is flagged only when every candidate was
+        let flagged = !colliding_steps(&f.frame, &out.waypoints, &cfg.reflection).is_empty()
+            || check_plausible(&out.waypoints, f.ego.speed(), &cfg.limits).is_err();
+        assert_eq!(
+            flagged, out.collided_after,
+            "{}: {}",
+            f.stamp_ns, out.reason
+        );
+        if flagged {
+            all_flagged += 1;
+            println!("{} every candidate flagged: {}", f.stamp_ns, out.reason);
+            assert!(
+                out.reason.contains("every candidate is flagged"),
+                "{}: {}",
+                f.stamp_ns,
+                out.reason
+            );
+        }
+        // what the chain published before the rule: the reflected plan when plausible,
+        // else the plan as it came to reflection, flagged or not
+        let r = reflect(&f.frame, &out.before_reflection, &cfg.reflection);
+        let old =
+            if r.optimised && check_plausible(&r.waypoints, f.ego.speed(), &cfg.limits).is_ok() {
+                r.waypoints
+            } else {
+                out.before_reflection
+            };
+        if old != out.waypoints {
+            changed += 1;
+        }
         if let (Some(p), Some(gt)) = (out.plan, f.future) {
             labelled += 1;
             if p == DrivingPlan::label_future(f.ego.last_step(), &gt) {
@@ -99,7 +132,8 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
     .unwrap();
     println!("{}", row("constant_velocity", &cv));
     println!("{}", row("embedded", &ours));
-    println!("driving plan = ground-truth label on {plan_agree}/{labelled} frames; {reflected} reflected, {notes} reflection results rejected");
+    println!("driving plan = ground-truth label on {plan_agree}/{labelled} frames; {reflected} reflected, {notes} with a reflection note");
+    println!("the safety rule changed the published plan on {changed}/{} frames; every candidate flagged on {all_flagged}", frames.len());
     assert!(
         ours.stp3.l2[3] < cv.stp3.l2[3],
         "L2 {} not below constant velocity {}",

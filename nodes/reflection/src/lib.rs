@@ -382,6 +382,37 @@ pub fn reflect(
     }
 }
 
+/// The waypoints (indices from 0) that [`reflect`]'s collision check flags in `planned`:
+/// the same check, margin and geometry. Every waypoint when `params` are unusable, the
+/// non-finite ones when some are not finite (so a plan that cannot be checked is never
+/// taken as clear), none when the frame has neither forecast nor detections.
+///
+/// ```
+/// use agent_driver_reflection::{colliding_steps, ReflectionParams};
+/// use agent_driver_tools::frame::{Frame, Object, Vec2};
+/// let car = Object { id: 7, category: "car".into(), position: Vec2::new(6.0, 0.0), yaw: 0.0,
+///     length: 4.5, width: 1.9, velocity: Vec2::default() };
+/// let frame = Frame { objects: Some(vec![car]), ..Frame::default() };
+/// let plan = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0].map(|x| Vec2::new(x, 0.0));
+/// assert_eq!(colliding_steps(&frame, &plan, &ReflectionParams::default()), vec![1, 2, 3, 4, 5]);
+/// ```
+pub fn colliding_steps(
+    frame: &Frame,
+    planned: &[Vec2; WAYPOINTS],
+    params: &ReflectionParams,
+) -> Vec<usize> {
+    if params.validate().is_err() {
+        return (0..WAYPOINTS).collect();
+    }
+    let bad: Vec<usize> = (0..WAYPOINTS)
+        .filter(|i| !planned[*i].is_finite())
+        .collect();
+    if !bad.is_empty() {
+        return bad;
+    }
+    flagged(&check_collision(frame, planned, &params.check_params()))
+}
+
 /// " (no occupancy forecast in this frame)" and the like, or "".
 fn missing(report: &CollisionReport) -> String {
     match (report.occupancy_checked, report.objects_checked) {

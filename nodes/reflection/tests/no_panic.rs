@@ -1,7 +1,7 @@
-//! Property: no plan, frame or parameter set makes `reflect` panic, and its outcome keeps
-//! its own invariants.
+//! Property: no plan, frame or parameter set makes `reflect` panic, its outcome keeps
+//! its own invariants, and `colliding_steps` agrees with its checks.
 
-use agent_driver_reflection::{reflect, ReflectionParams};
+use agent_driver_reflection::{colliding_steps, reflect, ReflectionParams};
 use agent_driver_tools::frame::{Frame, Mode, Object, OccupancyForecast, Prediction, Vec2};
 use agent_driver_tools::grid::{Grid, GridMeta};
 use proptest::prelude::*;
@@ -155,6 +155,9 @@ proptest! {
         prop_assert_eq!(out.collided_before, !out.colliding_steps_before.is_empty());
         prop_assert_eq!(out.collided_after, !out.colliding_steps_after.is_empty());
         prop_assert!(!out.detail.is_empty());
+        // the stand-alone check is the one reflect runs, before and after
+        prop_assert_eq!(colliding_steps(&frame, &plan, &params), out.colliding_steps_before.clone());
+        prop_assert_eq!(colliding_steps(&frame, &out.waypoints, &params), out.colliding_steps_after.clone());
         if out.optimised {
             prop_assert!(out.waypoints.iter().all(|w| w.is_finite()));
             prop_assert!(out.collided_before);
