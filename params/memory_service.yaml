@@ -1,12 +1,16 @@
 # Parameters of memory_service (see docs/memory.md for every parameter).
 # Run: memory_service --ros-args --params-file params/memory_service.yaml
+# No paths here, so the file works from any directory (ros2 launch, agent_driver launch):
+#   store_path defaults to $ROS_HOME/agent_driver/experience.sqlite (ROS_HOME: ~/.ros),
+#     created empty on first start; give -p store_path:=FILE for another store
+#     (a relative FILE is relative to the working directory).
+#   commonsense.dir defaults to the package's params/commonsense (share/agent_driver
+#     of the install, or the checkout the executable was built in).
 memory_service:
   ros__parameters:
-    store_path: memory/experience.sqlite
-    create_if_missing: false
+    create_if_missing: false      # for a given store_path; the default store is always created
     history_dim: 10
     commonsense:
-      dir: params/commonsense
       sets: [default]
       from_context: true
     search:

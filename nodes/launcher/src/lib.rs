@@ -40,6 +40,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
+use agent_driver_runtime::paths::{PackageDirs, PathError, PACKAGE};
 use thiserror::Error;
 
 use supervisor::{stop_on_signals, ChildSpec, RestartPolicy, Supervisor, SupervisorConfig};
@@ -131,8 +132,9 @@ pub struct LaunchArgs {
     /// directory of this program].
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
-    /// Directory of the params files (<node>.yaml) [default: ./params, else
-    /// ../../share/agent_driver/params beside this program (an ament install)].
+    /// Directory of the params files (<node>.yaml) [default: the package's params/:
+    /// share/agent_driver/params of this program's ament install (or of
+    /// AMENT_PREFIX_PATH), or the checkout it was built in; else ./params].
     #[arg(long, value_name = "DIR")]
     pub params_dir: Option<PathBuf>,
     /// Start only these nodes (comma-separated or repeated).
@@ -283,18 +285,26 @@ impl LaunchArgs {
         Ok(exe.parent().unwrap_or(Path::new("/")).to_path_buf())
     }
 
-    /// The directory holding `<node>.yaml`.
+    /// The directory holding `<node>.yaml`: `--params-dir`, else the package's
+    /// `params/` (`share/agent_driver` of the install this program belongs to or that
+    /// `AMENT_PREFIX_PATH` names, or the checkout it was built in; see
+    /// [`agent_driver_runtime::paths`]), else `./params`.
     pub fn resolve_params_dir(&self) -> Result<PathBuf, LaunchError> {
         if let Some(d) = &self.params_dir {
             return Ok(d.clone());
         }
-        let mut looked = vec![PathBuf::from("params")];
-        // an ament install: PREFIX/lib/agent_driver/<exe> and PREFIX/share/agent_driver/params
-        if let Ok(exe) = std::env::current_exe() {
-            if let Some(prefix) = exe.parent().and_then(Path::parent).and_then(Path::parent) {
-                looked.push(prefix.join("share/agent_driver/params"));
-            }
+        let mut looked = Vec::new();
+        match PackageDirs::from_env().share_dir() {
+            Ok(share) => looked.push(share.join("params")),
+            // the share directories that were candidates (not the checkout's executable)
+            Err(PathError::NoShareDir { looked: l }) => looked.extend(
+                l.into_iter()
+                    .filter(|d| d.ends_with(Path::new("share").join(PACKAGE)))
+                    .map(|d| d.join("params")),
+            ),
+            Err(PathError::NoRosHome) => {}
         }
+        looked.push(PathBuf::from("params"));
         looked
             .iter()
             .find(|d| d.is_dir())

@@ -19,7 +19,9 @@ use agent_driver_memory::{
     Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions, SearchConfig, SearchWeights,
     DEFAULT_HISTORY_DIM,
 };
-use agent_driver_runtime::{llm_params, logging, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{
+    llm_params, logging, ParamSchema, ParamSpec, PathBase, RosArgs, RosNode,
+};
 use anyhow::{bail, Context as _};
 
 /// The query service.
@@ -30,14 +32,22 @@ const ADD_SERVICE: &str = "/agent_driver/memory/add_experience";
 fn schema() -> ParamSchema {
     let schema = ParamSchema::new()
         .param(
-            ParamSpec::new("store_path", "memory/experience.sqlite")
+            ParamSpec::new("store_path", "experience.sqlite")
+                .path_default(PathBase::State)
                 .read_only()
-                .description("experience store (SQLite) file; relative to the working directory"),
+                .description(
+                    "experience store (SQLite) file; default $ROS_HOME/agent_driver/experience.sqlite \
+                     (created empty on first start), a given relative path is relative to the \
+                     working directory",
+                ),
         )
         .param(
             ParamSpec::new("create_if_missing", false)
                 .read_only()
-                .description("create an empty store when store_path does not exist"),
+                .description(
+                    "create an empty store when a given store_path does not exist \
+                     (the default store is always created)",
+                ),
         )
         .param(
             ParamSpec::new("history_dim", DEFAULT_HISTORY_DIM as i64)
@@ -47,8 +57,12 @@ fn schema() -> ParamSchema {
         )
         .param(
             ParamSpec::new("commonsense.dir", "params/commonsense")
+                .path_default(PathBase::Share)
                 .read_only()
-                .description("directory of commonsense rule files (*.yaml)"),
+                .description(
+                    "directory of commonsense rule files (*.yaml); default the package's \
+                     params/commonsense (share/agent_driver, or the checkout)",
+                ),
         )
         .param(
             ParamSpec::new("commonsense.sets", vec!["default".to_string()])
@@ -134,13 +148,28 @@ fn build_memory(node: &RosNode) -> anyhow::Result<Memory> {
     let dir = PathBuf::from(node.param::<String>("commonsense.dir")?);
     let commonsense = Commonsense::load_dir(&dir)?;
     let store_path = PathBuf::from(node.param::<String>("store_path")?);
+    // The default store is this node's own state: made on first start, directories too.
+    let default_store = node.params().is_default("store_path");
+    let create_default = default_store && !store_path.exists();
+    if create_default {
+        if let Some(dir) = store_path.parent() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+    }
     let store = ExperienceStore::open(
         &store_path,
         OpenOptions {
-            create_if_missing: node.param("create_if_missing")?,
+            create_if_missing: default_store || node.param("create_if_missing")?,
             history_dim: node.param::<i64>("history_dim")? as usize,
         },
     )?;
+    if create_default {
+        tracing::info!(
+            store = %store_path.display(),
+            "created an empty experience store (the default store_path, under $ROS_HOME)"
+        );
+    }
     let llm = if cfg.rerank_enabled {
         Some(
             llm_client(node)

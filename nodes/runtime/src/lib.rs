@@ -10,6 +10,9 @@
 //!   services usable by `ros2 param` on either RMW, `use_sim_time` via
 //!   `rosgraph_msgs/Clock`, `/rosout`, typed endpoints and service calls with timeouts.
 //! * [`llm_params`]: the `llm.*` parameters and the LLM client built from them.
+//! * [`paths`]: where path parameter defaults live (the package's share directory or
+//!   the checkout for shipped data, `$ROS_HOME/agent_driver` for state), so a node
+//!   started with no arguments works from any directory.
 //! * [`diagnostics`], [`shutdown`], [`logging`].
 //!
 //! A node's `main` looks like this:
@@ -55,6 +58,7 @@ pub mod names;
 pub mod node;
 pub mod param_services;
 pub mod params;
+pub mod paths;
 pub mod qos;
 pub mod relay;
 pub mod shutdown;
@@ -68,6 +72,7 @@ pub use node::{
     RosSubscription,
 };
 pub use params::{ParamSchema, ParamSpec, Params};
+pub use paths::{PackageDirs, PathBase};
 pub use ros2_client::ServiceMapping;
 pub use shutdown::Shutdown;
 pub use value::{ParamType, ParamValue};

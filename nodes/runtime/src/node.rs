@@ -28,6 +28,7 @@ use crate::{
     names::{NameKind, NameResolver},
     param_services,
     params::{FromParam, ParamError, ParamSchema, ParamSpec, Params},
+    paths::PackageDirs,
     qos::{self, QosProfile},
     shutdown::Shutdown,
 };
@@ -96,6 +97,7 @@ pub struct RosNodeBuilder {
     context: Option<RosContext>,
     shutdown: Option<Shutdown>,
     signals: bool,
+    dirs: Option<PackageDirs>,
 }
 
 impl RosNodeBuilder {
@@ -110,6 +112,7 @@ impl RosNodeBuilder {
             context: None,
             shutdown: None,
             signals: true,
+            dirs: None,
         }
     }
 
@@ -146,6 +149,12 @@ impl RosNodeBuilder {
     /// Use this shutdown token (e.g. one shared by several nodes).
     pub fn shutdown(mut self, shutdown: Shutdown) -> Self {
         self.shutdown = Some(shutdown);
+        self
+    }
+
+    /// Where path parameter defaults resolve (default: [`PackageDirs::from_env`]).
+    pub fn package_dirs(mut self, dirs: PackageDirs) -> Self {
+        self.dirs = Some(dirs);
         self
     }
 
@@ -191,7 +200,14 @@ impl RosNodeBuilder {
                     .one_of(&["auto", "enhanced", "cyclone", "basic"])
                     .read_only(),
             );
-        let params = Params::new(schema, &args.params_for(&fqn))?;
+        let given = args.params_for(&fqn);
+        let schema = if schema.has_path_defaults() {
+            let dirs = self.dirs.unwrap_or_else(PackageDirs::from_env);
+            schema.resolve_path_defaults(&given, &dirs)?
+        } else {
+            schema
+        };
+        let params = Params::new(schema, &given)?;
         let mapping = env.service_mapping_with(&params.get::<String>(SERVICE_MAPPING)?)?;
         let context = match self.context {
             Some(c) => c,

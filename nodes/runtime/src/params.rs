@@ -29,6 +29,7 @@ use thiserror::Error;
 use tokio::sync::watch;
 
 use crate::args::{validate_param_name, ParamOrigin};
+use crate::paths::{PackageDirs, PathBase, PathError};
 use crate::value::{ParamType, ParamValue};
 
 /// A parameter problem; every variant names the parameter.
@@ -95,6 +96,14 @@ pub enum ParamError {
         name: String,
         /// Why.
         reason: String,
+    },
+    /// A path parameter was not given and its default cannot be placed.
+    #[error("parameter {name:?} was not given and has no default here: {source}; give it (-p {name}:=PATH)")]
+    PathDefault {
+        /// The parameter.
+        name: String,
+        /// Why the base directory is unknown.
+        source: PathError,
     },
     /// The schema itself is wrong (a programming error in the node).
     #[error("parameter schema, {name:?}: {reason}")]
@@ -197,6 +206,7 @@ pub struct ParamSpec {
     read_only: bool,
     range: Option<Range>,
     validator: Option<Validator>,
+    path_base: Option<PathBase>,
 }
 
 impl fmt::Debug for ParamSpec {
@@ -207,6 +217,7 @@ impl fmt::Debug for ParamSpec {
             .field("default", &self.default)
             .field("range", &self.range)
             .field("read_only", &self.read_only)
+            .field("path_base", &self.path_base)
             .finish_non_exhaustive()
     }
 }
@@ -224,6 +235,7 @@ impl ParamSpec {
             read_only: false,
             range: None,
             validator: None,
+            path_base: None,
         }
     }
 
@@ -283,6 +295,21 @@ impl ParamSpec {
     ) -> Self {
         self.validator = Some(Arc::new(f));
         self
+    }
+
+    /// Makes this string parameter's default a path relative to `base` (the package's
+    /// share directory, or its state directory under `$ROS_HOME`): when the node starts
+    /// without a value for it, the value becomes that absolute path (see
+    /// [`crate::paths`]). A given value is taken as it is, a relative one relative to
+    /// the working directory.
+    pub fn path_default(mut self, base: PathBase) -> Self {
+        self.path_base = Some(base);
+        self
+    }
+
+    /// The base a relative default is resolved against, if this is a path parameter.
+    pub fn path_base(&self) -> Option<PathBase> {
+        self.path_base
     }
 
     /// Restricts a string parameter to one of `choices`.
@@ -430,11 +457,50 @@ impl ParamSchema {
     pub fn specs(&self) -> &[ParamSpec] {
         &self.specs
     }
+
+    /// Whether a parameter has a [`ParamSpec::path_default`].
+    pub fn has_path_defaults(&self) -> bool {
+        self.specs.iter().any(|s| s.path_base.is_some())
+    }
+
+    /// Replaces the default of every [`ParamSpec::path_default`] parameter that is not
+    /// in `given` by the absolute path `dirs` resolve it to. Fails, naming the
+    /// parameter, when the base directory is unknown; given parameters need no base.
+    pub fn resolve_path_defaults(
+        mut self,
+        given: &BTreeMap<String, (ParamValue, ParamOrigin)>,
+        dirs: &PackageDirs,
+    ) -> Result<ParamSchema, ParamError> {
+        for spec in &mut self.specs {
+            let Some(base) = spec.path_base else { continue };
+            if given.contains_key(&spec.name) {
+                continue;
+            }
+            let Some(ParamValue::String(rel)) = &spec.default else {
+                return Err(ParamError::Schema {
+                    name: spec.name.clone(),
+                    reason: "a path default must be a string".into(),
+                });
+            };
+            let path = dirs
+                .resolve(base, rel)
+                .map_err(|source| ParamError::PathDefault {
+                    name: spec.name.clone(),
+                    source,
+                })?;
+            let path = path.to_string_lossy().into_owned();
+            tracing::debug!(parameter = %spec.name, %path, "default relative to {base}");
+            spec.default = Some(ParamValue::String(path));
+        }
+        Ok(self)
+    }
 }
 
 struct Entry {
     spec: ParamSpec,
     value: ParamValue,
+    /// The value is the declared default: none was given and none was set since.
+    from_default: bool,
 }
 
 /// A node's parameter values: a cheap-to-clone handle shared by the node's code and its
@@ -605,7 +671,15 @@ impl Params {
                     })
                 }
             };
-            entries.insert(spec.name.clone(), Entry { spec, value });
+            let from_default = !given.contains_key(&spec.name);
+            entries.insert(
+                spec.name.clone(),
+                Entry {
+                    spec,
+                    value,
+                    from_default,
+                },
+            );
         }
         for (name, (_, origin)) in given {
             if !entries.contains_key(name) {
@@ -643,6 +717,12 @@ impl Params {
     /// The raw value, `None` if not declared.
     pub fn value(&self, name: &str) -> Option<ParamValue> {
         self.read().get(name).map(|e| e.value.clone())
+    }
+
+    /// Whether `name` holds its declared default: no params file or `-p` gave it and no
+    /// `ros2 param set` changed it (`false` when not declared).
+    pub fn is_default(&self, name: &str) -> bool {
+        self.read().get(name).is_some_and(|e| e.from_default)
     }
 
     /// Whether `name` is declared.
@@ -698,6 +778,7 @@ impl Params {
             let e = map.get_mut(name).expect("checked above");
             let changed = e.value != v;
             e.value = v;
+            e.from_default = false;
             changed
         };
         if changed {
@@ -719,6 +800,7 @@ impl Params {
                 let e = map.get_mut(&name).expect("checked above");
                 changed |= e.value != v;
                 e.value = v;
+                e.from_default = false;
             }
             changed
         };
@@ -855,6 +937,85 @@ mod tests {
                 expected: ParamType::String
             }
         );
+    }
+
+    fn path_schema() -> ParamSchema {
+        ParamSchema::new()
+            .param(
+                ParamSpec::new("rules_dir", "params/commonsense")
+                    .path_default(PathBase::Share)
+                    .read_only(),
+            )
+            .param(ParamSpec::new("store", "experience.sqlite").path_default(PathBase::State))
+            .param(ParamSpec::new("abs", "/etc/x").path_default(PathBase::Share))
+            .param(ParamSpec::new("plain", "relative/stays"))
+    }
+
+    #[test]
+    fn path_defaults_resolve_against_their_base_and_given_values_stay_as_given() {
+        let dirs = PackageDirs::fixed("/opt/ros/share/agent_driver", "/home/u/.ros/agent_driver");
+        let given = given(&[("store", ParamValue::String("mine.sqlite".into()))]);
+        let schema = path_schema().resolve_path_defaults(&given, &dirs).unwrap();
+        let p = Params::new(schema, &given).unwrap();
+        assert_eq!(
+            p.get::<String>("rules_dir").unwrap(),
+            "/opt/ros/share/agent_driver/params/commonsense"
+        );
+        // explicitly given: relative to the working directory, as the user wrote it
+        assert_eq!(p.get::<String>("store").unwrap(), "mine.sqlite");
+        assert_eq!(p.get::<String>("abs").unwrap(), "/etc/x");
+        assert_eq!(p.get::<String>("plain").unwrap(), "relative/stays");
+        assert!(p.is_default("rules_dir") && !p.is_default("store"));
+
+        let p = Params::new(
+            path_schema()
+                .resolve_path_defaults(&BTreeMap::new(), &dirs)
+                .unwrap(),
+            &BTreeMap::new(),
+        )
+        .unwrap();
+        assert_eq!(
+            p.get::<String>("store").unwrap(),
+            "/home/u/.ros/agent_driver/experience.sqlite"
+        );
+        assert!(p.is_default("store"));
+        assert!(!p.is_default("undeclared"));
+        // a change at run time is no longer the default
+        p.set("store", ParamValue::String("/tmp/other.sqlite".into()))
+            .unwrap();
+        assert!(!p.is_default("store"));
+    }
+
+    #[test]
+    fn a_path_default_without_its_base_fails_only_when_it_is_needed() {
+        let dirs = PackageDirs::locate(None, |_| None);
+        let e = path_schema()
+            .resolve_path_defaults(&BTreeMap::new(), &dirs)
+            .unwrap_err();
+        assert!(matches!(e, ParamError::PathDefault { ref name, .. } if name == "rules_dir"));
+        let text = e.to_string();
+        assert!(
+            text.contains("rules_dir") && text.contains("-p rules_dir:=PATH"),
+            "{text}"
+        );
+        // both given (the absolute default needs no base): no error
+        let given = given(&[
+            ("rules_dir", ParamValue::String("r".into())),
+            ("store", ParamValue::String("s".into())),
+        ]);
+        let schema = path_schema().resolve_path_defaults(&given, &dirs).unwrap();
+        assert_eq!(
+            Params::new(schema, &given)
+                .unwrap()
+                .get::<String>("abs")
+                .unwrap(),
+            "/etc/x"
+        );
+        let e = ParamSchema::new()
+            .param(ParamSpec::new("n", 1_i64).path_default(PathBase::Share))
+            .resolve_path_defaults(&BTreeMap::new(), &dirs)
+            .unwrap_err();
+        assert!(matches!(e, ParamError::Schema { .. }), "{e}");
     }
 
     #[test]
