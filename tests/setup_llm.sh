@@ -53,7 +53,14 @@ else
     echo "setup_llm: building llama-cpp-python $llama_ver from source (ggml + libllama, no mtmd)"
     b=$(date +%s)
     # --no-cache-dir: pip's wheel cache ignores CMAKE_ARGS and could hand back a native build.
-    CMAKE_ARGS="-DGGML_NATIVE=OFF -DLLAVA_BUILD=OFF" CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
+    # AVX2/FMA/F16C where the CPU has them, instead of the generic x86-64 baseline that
+    # GGML_NATIVE=OFF alone gives: the graph test's prompts run several times faster.
+    # No AVX-512 or AMX, which not every machine here has.
+    simd=""
+    if grep -qw avx2 /proc/cpuinfo && grep -qw fma /proc/cpuinfo && grep -qw f16c /proc/cpuinfo; then
+        simd="-DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON"
+    fi
+    CMAKE_ARGS="-DGGML_NATIVE=OFF -DLLAVA_BUILD=OFF $simd" CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
         "$py" -m pip install --disable-pip-version-check --no-cache-dir --no-deps --no-build-isolation \
         --no-binary llama-cpp-python "llama-cpp-python==$llama_ver"
     echo "setup_llm: llama-cpp-python built in $(( $(date +%s) - b )) s"
