@@ -15,18 +15,18 @@ pub enum BagError {
         #[source]
         source: std::io::Error,
     },
-    /// The path names neither a bag directory nor an `.mcap` file.
-    #[error("{0}: no such bag (expected a bag directory or an .mcap file)")]
+    /// The path names neither a bag directory nor an `.mcap` or `.db3` file.
+    #[error("{0}: no such bag (expected a bag directory, an .mcap or a .db3 file)")]
     NotFound(PathBuf),
-    /// A directory without `metadata.yaml` and without any `.mcap` file.
-    #[error("{0}: not a bag directory (no metadata.yaml and no .mcap file)")]
+    /// A directory without `metadata.yaml` and without any `.mcap` or `.db3` file.
+    #[error("{0}: not a bag directory (no metadata.yaml, no .mcap and no .db3 file)")]
     NotABag(PathBuf),
     /// The bag exists but uses a storage or layout this crate does not read.
     #[error("{path}: unsupported bag: {reason}")]
     Unsupported {
         /// The bag or file.
         path: PathBuf,
-        /// What is unsupported (for example `storage_identifier sqlite3`).
+        /// What is unsupported (for example `storage_identifier rosbag_v1`).
         reason: String,
     },
     /// `metadata.yaml` exists but is not valid rosbag2 metadata.
@@ -129,9 +129,10 @@ impl BagError {
 /// at `offset` and everything before it is kept.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Damage {
-    /// The `.mcap` file (or `metadata.yaml`) concerned.
+    /// The `.mcap` or `.db3` file (or `metadata.yaml`) concerned.
     pub file: PathBuf,
-    /// Byte offset in the file of the record that could not be read.
+    /// Byte offset in the file of the record that could not be read; for an sqlite3 file
+    /// the `messages` row id (0 for the file as a whole).
     pub offset: u64,
     /// What was wrong.
     pub kind: DamageKind,
@@ -171,6 +172,20 @@ pub enum DamageKind {
     BadMetadataYaml(String),
     /// A file listed in `metadata.yaml` is missing.
     MissingFile,
+    /// An sqlite3 storage file that is not a database, lacks a table rosbag2 needs, or is
+    /// corrupt from some row on.
+    Database(String),
+    /// A zstd-compressed file or message (rosbag2 `compression_mode` file or message) that
+    /// does not decompress.
+    Decompress(String),
+}
+
+impl DamageKind {
+    /// Whether [`Damage::offset`] is a byte offset (MCAP records) rather than an sqlite3
+    /// row id or nothing.
+    fn offset_is_bytes(&self) -> bool {
+        !matches!(self, DamageKind::Database(_) | DamageKind::Decompress(_))
+    }
 }
 
 impl fmt::Display for DamageKind {
@@ -194,23 +209,29 @@ impl fmt::Display for DamageKind {
             }
             DamageKind::BadMetadataYaml(reason) => write!(f, "metadata.yaml unusable: {reason}"),
             DamageKind::MissingFile => write!(f, "file listed in metadata.yaml is missing"),
+            DamageKind::Database(reason) => write!(f, "sqlite3 storage: {reason}"),
+            DamageKind::Decompress(reason) => write!(f, "zstd decompression failed: {reason}"),
         }
     }
 }
 
 impl fmt::Display for Damage {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "{} at byte {}: {}{}",
-            self.file.display(),
-            self.offset,
-            self.kind,
-            if self.stopped {
-                "; reading of this file stopped there"
-            } else {
-                "; skipped"
-            }
-        )
+        let outcome = if self.stopped {
+            "; reading of this file stopped there"
+        } else {
+            "; skipped"
+        };
+        if self.kind.offset_is_bytes() {
+            write!(
+                f,
+                "{} at byte {}: {}{outcome}",
+                self.file.display(),
+                self.offset,
+                self.kind
+            )
+        } else {
+            write!(f, "{}: {}{outcome}", self.file.display(), self.kind)
+        }
     }
 }

@@ -37,7 +37,7 @@ pub struct BagInfo {
     pub files: Vec<FileInfo>,
     /// Sum of the file sizes.
     pub size: u64,
-    /// `mcap`.
+    /// `mcap` or `sqlite3`.
     pub storage_id: String,
     /// Last log time minus first (ns); 0 for an empty bag.
     pub duration_ns: u64,
@@ -53,7 +53,7 @@ pub struct BagInfo {
     pub damage: Vec<Damage>,
 }
 
-/// Reads the bag at `path` (directory or `.mcap`) and summarises it.
+/// Reads the bag at `path` (directory, `.mcap` or `.db3`) and summarises it.
 pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo, BagError> {
     let reader = BagReader::open(path)?;
     Ok(BagInfo::from_reader(&reader))
@@ -77,7 +77,7 @@ impl BagInfo {
             path: reader.path().to_path_buf(),
             size: files.iter().map(|f| f.size).sum(),
             files,
-            storage_id: "mcap".to_string(),
+            storage_id: reader.storage_id().to_string(),
             duration_ns: match (start_ns, end_ns) {
                 (Some(s), Some(e)) => e.saturating_sub(s),
                 _ => 0,

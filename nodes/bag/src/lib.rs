@@ -1,4 +1,5 @@
-//! rosbag2 bags in MCAP: a writer, a reader that survives damaged files, and `bag info`.
+//! rosbag2 bags: an MCAP writer, a reader of both rosbag2 storages (MCAP and sqlite3) that
+//! survives damaged files, and `bag info`.
 //!
 //! A bag is a directory holding `metadata.yaml` and `<name>_0.mcap`, laid out the way
 //! `ros2 bag record` (storage `mcap`, metadata version 8) and the Python `rosbags` package
@@ -27,9 +28,17 @@
 //! # }
 //! ```
 //!
+//! [`BagReader::open`] also reads sqlite3 storage: a bag directory whose `metadata.yaml`
+//! says `storage_identifier: sqlite3` (metadata versions 4 to 9) with one or more `.db3`
+//! files, or a bare `.db3` file, in every table layout rosbag2 has written (with or
+//! without `offered_qos_profiles`, `type_description_hash`, `schema`, `metadata` and
+//! `message_definitions`); zstd compression per message or per file (`.db3.zstd`) is
+//! undone as `metadata.yaml` declares it. Every consumer opens bags through it, so both
+//! storages work everywhere.
+//!
 //! The reader never panics on bad input: a truncated or corrupt file yields every message
 //! that could be recovered plus a [`Damage`] entry naming the file, the byte offset where
-//! reading stopped and why.
+//! reading stopped (for sqlite3, the row) and why.
 
 mod error;
 mod info;

@@ -1,4 +1,9 @@
-//! Reading rosbag2 bags (directories or bare `.mcap` files) without trusting them.
+//! Reading rosbag2 bags (directories, bare `.mcap` or `.db3` files) without trusting them.
+//!
+//! MCAP and sqlite3 storage files go into the same [`FileScan`] (schemas, channels, raw
+//! messages, damage), and one assembly step turns the scans of all split files into the
+//! reader's topics and its time-ordered messages, so every consumer sees both storages
+//! alike. The sqlite3 side lives in `sqlite.rs`.
 //!
 //! The reader walks each file record by record from the start instead of trusting the
 //! summary at the end, because that is exactly the part a crashed recorder never wrote.
@@ -19,6 +24,8 @@ use mcap::records::Record;
 use crate::error::{BagError, Damage, DamageKind};
 use crate::metadata::{BagMetadata, BagfileInformation};
 use crate::qos::Qos;
+
+mod sqlite;
 
 /// The MCAP magic that opens and closes every file.
 const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
@@ -157,22 +164,28 @@ pub struct BagReader {
     metadata: Option<BagMetadata>,
     /// The `serialized_metadata` text, parsed on request.
     storage_metadata: Option<String>,
+    /// `mcap` or `sqlite3`.
+    storage_id: String,
 }
 
 impl BagReader {
-    /// Opens a bag directory (with or without `metadata.yaml`) or a bare `.mcap` file.
+    /// Opens a bag directory (with or without `metadata.yaml`), a bare `.mcap` file or a
+    /// bare `.db3` file (rosbag2 sqlite3 storage).
     ///
-    /// Damage inside the files does not make this fail: check [`damage`](Self::damage) (or
-    /// call [`check`](Self::check)). It fails when the path is not a bag, cannot be read,
-    /// or when no file in it is MCAP at all.
+    /// Both storages rosbag2 ships are read, split bags (several files) included, and
+    /// zstd compression of whole files or of single messages as `metadata.yaml` declares
+    /// it. Damage inside the files does not make this fail: check
+    /// [`damage`](Self::damage) (or call [`check`](Self::check)). It fails when the path
+    /// is not a bag, cannot be read, or when no file in it could be read at all.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, BagError> {
         let path = path.as_ref().to_path_buf();
         let mut damage = Vec::new();
-        let (files, metadata) = locate_files(&path, &mut damage)?;
+        let located = locate_files(&path, &mut damage)?;
+        let files = located.files;
 
         let mut scans = Vec::new();
         let mut file_sizes = Vec::new();
-        let mut any_mcap = false;
+        let mut any_readable = false;
         for file in &files {
             let bytes = match std::fs::read(file) {
                 Ok(b) => b,
@@ -189,19 +202,34 @@ impl BagReader {
                 Err(e) => return Err(BagError::io(file, e)),
             };
             file_sizes.push(bytes.len() as u64);
-            let scan = scan_file(file, &bytes);
-            any_mcap |= scan.magic_ok;
+            let mut scan = scan_storage_file(file, bytes);
+            if located.compression == Compression::Message {
+                decompress_messages(&mut scan);
+            }
+            any_readable |= scan.readable;
             damage.extend(scan.damage.iter().cloned());
             scans.push(scan);
         }
-        Self::from_scans(path, files, file_sizes, scans, metadata, damage, any_mcap)
+        let mut reader = Self::from_scans(
+            path,
+            files,
+            file_sizes,
+            scans,
+            located.metadata,
+            damage,
+            any_readable,
+        )?;
+        if let Some(id) = located.storage_id {
+            reader.storage_id = id;
+        }
+        Ok(reader)
     }
 
     /// Reads an MCAP file that is already in memory (`name` is used in damage reports).
     pub fn from_mcap_bytes(name: impl Into<PathBuf>, bytes: &[u8]) -> Result<Self, BagError> {
         let name = name.into();
         let scan = scan_file(&name, bytes);
-        let any_mcap = scan.magic_ok;
+        let any_mcap = scan.readable;
         let damage = scan.damage.clone();
         Self::from_scans(
             name.clone(),
@@ -228,8 +256,14 @@ impl BagReader {
         }
 
         let storage_metadata = scans.iter().find_map(|s| s.rosbag2_metadata.clone());
+        let storage_id = scans
+            .iter()
+            .find(|s| s.readable)
+            .map_or(MCAP, |s| s.storage)
+            .to_string();
         let mut reader = BagReader {
             path,
+            storage_id,
             files,
             file_sizes,
             topics: Vec::new(),
@@ -336,7 +370,15 @@ impl BagReader {
         self.metadata.as_ref()
     }
 
-    /// The `serialized_metadata` of the MCAP `rosbag2` record, when present and parseable.
+    /// The storage plugin the files use: `mcap` or `sqlite3` (from `metadata.yaml` when
+    /// it names one, else from the first readable file).
+    pub fn storage_id(&self) -> &str {
+        &self.storage_id
+    }
+
+    /// The bag metadata the storage itself keeps, when present and parseable: the
+    /// `serialized_metadata` of the MCAP `rosbag2` record, or the newest row of an sqlite3
+    /// file's `metadata` table (rosbag2 Iron and later).
     pub fn storage_metadata(&self) -> Option<BagfileInformation> {
         self.storage_metadata
             .as_deref()
@@ -469,23 +511,70 @@ fn split(result: Result<Vec<Qos>, String>) -> (Vec<Qos>, Option<String>) {
     }
 }
 
+/// How the storage files of a bag are compressed (`compression_mode` in metadata.yaml).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Compression {
+    /// Not compressed (MCAP chunk compression is not this; it is read in any case).
+    None,
+    /// Every message's payload is a zstd frame.
+    Message,
+    /// Every storage file is a zstd frame (`<name>.db3.zstd`, `<name>.mcap.zstd`);
+    /// detected from the `.zstd` suffix, so nothing to remember here.
+    File,
+}
+
+/// What [`locate_files`] found.
+struct Located {
+    files: Vec<PathBuf>,
+    metadata: Option<BagMetadata>,
+    compression: Compression,
+    /// `storage_identifier` from metadata.yaml, when it names one.
+    storage_id: Option<String>,
+}
+
+/// The storage plugins this reader knows.
+const MCAP: &str = "mcap";
+const SQLITE3: &str = "sqlite3";
+
+/// Whether `path` looks like a storage file, compressed or not.
+fn is_storage_file(path: &Path) -> bool {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = name.strip_suffix(".zstd").unwrap_or(&name);
+    name.ends_with(".mcap") || name.ends_with(".db3")
+}
+
+/// Sort key that puts `bag_2.db3` before `bag_10.db3`: the name with its last run of
+/// digits compared as a number.
+fn split_order_key(path: &Path) -> (String, u64, String) {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem_end = name.find('.').unwrap_or(name.len());
+    let stem = &name[..stem_end];
+    let digits = stem.len() - stem.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+    let (prefix, number) = stem.split_at(stem.len() - digits);
+    let number = number.parse().unwrap_or(0);
+    (prefix.to_string(), number, name.clone())
+}
+
 /// Finds the storage files of a bag path and parses metadata.yaml if there is one.
-fn locate_files(
-    path: &Path,
-    damage: &mut Vec<Damage>,
-) -> Result<(Vec<PathBuf>, Option<BagMetadata>), BagError> {
+fn locate_files(path: &Path, damage: &mut Vec<Damage>) -> Result<Located, BagError> {
+    let bare = |file: &Path| Located {
+        files: vec![file.to_path_buf()],
+        metadata: None,
+        compression: Compression::None,
+        storage_id: None,
+    };
     if path.is_file() {
         if path.file_name().is_some_and(|n| n == "metadata.yaml") {
             let dir = path.parent().unwrap_or(Path::new("."));
             return locate_files(dir, damage);
         }
-        if path.extension().is_some_and(|e| e == "db3") {
-            return Err(BagError::Unsupported {
-                path: path.to_path_buf(),
-                reason: "sqlite3 storage (.db3); only mcap is read".to_string(),
-            });
-        }
-        return Ok((vec![path.to_path_buf()], None));
+        return Ok(bare(path));
     }
     if !path.is_dir() {
         return Err(BagError::NotFound(path.to_path_buf()));
@@ -505,22 +594,38 @@ fn locate_files(
             Err(e) => return Err(e),
         }
     }
+    let mut compression = Compression::None;
+    let mut storage_id = None;
     if let Some(m) = &metadata {
         let info = &m.rosbag2_bagfile_information;
-        if !info.storage_identifier.is_empty() && info.storage_identifier != "mcap" {
-            return Err(BagError::Unsupported {
-                path: path.to_path_buf(),
-                reason: format!(
-                    "storage_identifier {}; only mcap is read",
-                    info.storage_identifier
-                ),
-            });
+        match info.storage_identifier.as_str() {
+            "" => {}
+            MCAP | SQLITE3 => storage_id = Some(info.storage_identifier.clone()),
+            other => {
+                return Err(BagError::Unsupported {
+                    path: path.to_path_buf(),
+                    reason: format!("storage_identifier {other}; only mcap and sqlite3 are read"),
+                })
+            }
         }
-        if info.compression_mode.eq_ignore_ascii_case("file") {
+        let mode = info.compression_mode.to_ascii_lowercase();
+        compression = match mode.as_str() {
+            "" | "none" => Compression::None,
+            "message" => Compression::Message,
+            "file" => Compression::File,
+            other => {
+                return Err(BagError::Unsupported {
+                    path: path.to_path_buf(),
+                    reason: format!("compression_mode {other}; only file and message are known"),
+                })
+            }
+        };
+        if compression != Compression::None && !info.compression_format.eq_ignore_ascii_case("zstd")
+        {
             return Err(BagError::Unsupported {
                 path: path.to_path_buf(),
                 reason: format!(
-                    "whole-file {} compression; decompress the files first",
+                    "compression_format {:?}; only zstd is read",
                     info.compression_format
                 ),
             });
@@ -528,7 +633,17 @@ fn locate_files(
         let files: Vec<PathBuf> = info
             .relative_file_paths
             .iter()
-            .map(|p| path.join(p))
+            .map(|p| {
+                let listed = path.join(p);
+                // File compression lists the compressed names, but accept a listing of
+                // the plain names next to `.zstd` files too.
+                let zstd = path.join(format!("{p}.zstd"));
+                if compression == Compression::File && !listed.is_file() && zstd.is_file() {
+                    zstd
+                } else {
+                    listed
+                }
+            })
             .collect();
         if !files.is_empty() {
             let (present, missing): (Vec<PathBuf>, Vec<PathBuf>) =
@@ -542,29 +657,103 @@ fn locate_files(
                 });
             }
             if !present.is_empty() {
-                return Ok((present, metadata));
+                return Ok(Located {
+                    files: present,
+                    metadata,
+                    compression,
+                    storage_id,
+                });
             }
         }
     }
-    // No (usable) metadata.yaml, e.g. a recorder that crashed: take the .mcap files.
+    // No (usable) metadata.yaml, e.g. a recorder that crashed: take the storage files.
     let mut files: Vec<PathBuf> = std::fs::read_dir(path)
         .map_err(|e| BagError::io(path, e))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "mcap"))
+        .filter(|p| p.is_file() && is_storage_file(p))
         .collect();
-    files.sort();
+    files.sort_by_key(|p| split_order_key(p));
     if files.is_empty() {
-        if path.read_dir().is_ok_and(|mut d| {
-            d.any(|e| e.is_ok_and(|e| e.path().extension().is_some_and(|x| x == "db3")))
-        }) {
-            return Err(BagError::Unsupported {
-                path: path.to_path_buf(),
-                reason: "sqlite3 storage (.db3); only mcap is read".to_string(),
-            });
-        }
         return Err(BagError::NotABag(path.to_path_buf()));
     }
-    Ok((files, metadata))
+    Ok(Located {
+        files,
+        metadata,
+        compression,
+        storage_id,
+    })
+}
+
+/// The first 16 bytes of every SQLite 3 database.
+const SQLITE_HEADER: &[u8; 16] = b"SQLite format 3\0";
+/// A whole storage file claiming more than this decompressed is treated as corrupt.
+const MAX_FILE_UNCOMPRESSED: u64 = 16 * 1024 * 1024 * 1024;
+
+/// Reads one storage file of either storage, decompressing a `.zstd` file first.
+fn scan_storage_file(file: &Path, bytes: Vec<u8>) -> FileScan {
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let (plain, compressed) = match name.strip_suffix(".zstd") {
+        Some(inner) => match zstd_decode(&bytes, MAX_FILE_UNCOMPRESSED) {
+            Ok(plain) => ((plain, inner.to_string()), true),
+            Err(reason) => {
+                let mut scan = FileScan::new(file, MCAP);
+                scan.damaged(0, DamageKind::Decompress(reason), true);
+                return scan;
+            }
+        },
+        None => ((bytes, name), false),
+    };
+    let (bytes, inner_name) = plain;
+    if bytes.starts_with(SQLITE_HEADER) || inner_name.ends_with(".db3") {
+        if compressed {
+            sqlite::scan_bytes(file, &bytes)
+        } else {
+            sqlite::scan_path(file, &bytes)
+        }
+    } else {
+        scan_file(file, &bytes)
+    }
+}
+
+/// Decompresses one zstd stream, refusing output beyond `cap` bytes.
+fn zstd_decode(data: &[u8], cap: u64) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    zstd::stream::read::Decoder::new(data)
+        .and_then(|d| d.take(cap + 1).read_to_end(&mut out))
+        .map_err(|e| e.to_string())?;
+    if out.len() as u64 > cap {
+        return Err(format!("decompresses to more than {cap} bytes"));
+    }
+    Ok(out)
+}
+
+/// `compression_mode: message`: every payload is a zstd frame; a message that does not
+/// decompress is dropped and reported.
+fn decompress_messages(scan: &mut FileScan) {
+    let mut damage = Vec::new();
+    let storage = scan.storage;
+    scan.messages
+        .retain_mut(|m| match zstd_decode(&m.data, MAX_CHUNK_UNCOMPRESSED) {
+            Ok(plain) => {
+                m.data = plain;
+                true
+            }
+            Err(reason) => {
+                let at = if storage == SQLITE3 {
+                    format!("message row {}", m.offset)
+                } else {
+                    format!("message record at byte {}", m.offset)
+                };
+                damage.push((m.offset, DamageKind::Decompress(format!("{at}: {reason}"))));
+                false
+            }
+        });
+    for (offset, kind) in damage {
+        scan.damaged(offset, kind, false);
+    }
 }
 
 struct SchemaRec {
@@ -593,7 +782,11 @@ struct RawMessage {
 /// Everything one linear pass over a file recovered.
 struct FileScan {
     file: PathBuf,
-    magic_ok: bool,
+    /// `mcap` or `sqlite3`.
+    storage: &'static str,
+    /// The file is of its storage at all (MCAP magic, or an SQLite database with the
+    /// rosbag2 tables), so its records count even if there are none.
+    readable: bool,
     schemas: HashMap<u16, SchemaRec>,
     channels: HashMap<u16, ChannelRec>,
     messages: Vec<RawMessage>,
@@ -610,6 +803,19 @@ struct Records {
 }
 
 impl FileScan {
+    fn new(file: &Path, storage: &'static str) -> Self {
+        FileScan {
+            file: file.to_path_buf(),
+            storage,
+            readable: false,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            messages: Vec::new(),
+            rosbag2_metadata: None,
+            damage: Vec::new(),
+        }
+    }
+
     fn merge(&mut self, records: Records) {
         // The first definition of an id wins; the summary section repeats them.
         for (id, s) in records.schemas {
@@ -691,15 +897,7 @@ fn parse_into(opcode: u8, body: &[u8], offset: u64, out: &mut Records) -> Result
 }
 
 fn scan_file(file: &Path, bytes: &[u8]) -> FileScan {
-    let mut scan = FileScan {
-        file: file.to_path_buf(),
-        magic_ok: false,
-        schemas: HashMap::new(),
-        channels: HashMap::new(),
-        messages: Vec::new(),
-        rosbag2_metadata: None,
-        damage: Vec::new(),
-    };
+    let mut scan = FileScan::new(file, MCAP);
     if bytes.len() < MAGIC.len() {
         let kind = if MAGIC.starts_with(bytes) {
             DamageKind::Truncated {
@@ -716,7 +914,7 @@ fn scan_file(file: &Path, bytes: &[u8]) -> FileScan {
         scan.damaged(0, DamageKind::BadMagic, true);
         return scan;
     }
-    scan.magic_ok = true;
+    scan.readable = true;
 
     let mut pos = MAGIC.len();
     let mut seen_data_end = false;

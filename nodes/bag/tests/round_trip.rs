@@ -293,11 +293,12 @@ fn garbage_and_foreign_files_are_errors_not_panics() {
         Err(BagError::NotABag(_))
     ));
     let db3 = tmp.path().join("old.db3");
+    // Only the SQLite header: an sqlite3 file, but no database in it.
     std::fs::write(&db3, b"SQLite format 3\0").unwrap();
-    assert!(matches!(
-        BagReader::open(&db3),
-        Err(BagError::Unsupported { .. })
-    ));
+    match BagReader::open(&db3) {
+        Err(BagError::Damaged(d)) => assert!(matches!(d[0].kind, DamageKind::Database(_))),
+        other => panic!("expected Damaged, got {other:?}"),
+    }
     // Magic followed by random bytes.
     let mut noise = b"\x89MCAP0\r\n".to_vec();
     let mut x: u32 = 12345;
