@@ -913,6 +913,115 @@ async fn memory_stage(
     recall
 }
 
+/// A motion plan with its source and driving plan.
+#[derive(Clone, Copy, Debug)]
+struct Proposal {
+    waypoints: Waypoints,
+    source: Source,
+    plan: Option<DrivingPlan>,
+}
+
+/// Self-reflection of the motion plan, then the safety rule (`safety.rs`): a flagged plan
+/// is replaced by the first clear candidate, or the least bad. `embedded` is the chain's
+/// embedded plan and the path it was timed on. Returns what to publish and whether the
+/// plan collided before and the published one after.
+fn reflection_stage(
+    inputs: &FrameInputs<'_>,
+    reasoner: &Reasoner,
+    cfg: &ChainConfig,
+    motion: Proposal,
+    (planned, base): (&Waypoints, &Waypoints),
+    steps: &mut Vec<TraceStep>,
+    reasons: &mut Vec<String>,
+) -> (Proposal, bool, bool) {
+    let tf = cfg.text_frame;
+    if !cfg.switches.reflection {
+        steps.push(TraceStep::note(
+            "reflection",
+            "self-reflection switched off",
+        ));
+        return (motion, false, false);
+    }
+    let r = reflect(inputs.frame, &motion.waypoints, &cfg.reflection);
+    let mut detail = r.detail.clone();
+    let reflected = (r.optimised && r.waypoints != motion.waypoints).then_some(r.waypoints);
+    if let Some(w) = reflected {
+        detail.push_str(&format!(
+            "\nReflected Trajectory:\n{}",
+            waypoints_text(&w, tf)
+        ));
+    }
+    steps.push(TraceStep {
+        stage: "reflection".into(),
+        role: "note".into(),
+        text: detail,
+        ok: !r.collided_after,
+        ..TraceStep::default()
+    });
+    if !r.collided_before {
+        return (motion, false, false);
+    }
+    let ego = inputs.ego;
+    let flagged = FlaggedPlan {
+        waypoints: motion.waypoints,
+        name: if motion.source == Source::Llm {
+            "LLM plan"
+        } else if motion.waypoints == *planned {
+            "embedded plan"
+        } else {
+            "comfortable stop"
+        },
+        source: motion.source,
+        reflected,
+        // the LLM planned: the embedded reasoner's own plan is a candidate
+        embedded: match reasoner {
+            Reasoner::OpenAi(_) if motion.source == Source::Llm => {
+                Some(own_embedded_plan(ego, inputs.frame, base, cfg))
+            }
+            _ => None,
+        },
+        stop: comfortable_stop(ego.speed(), cfg.stop_decel),
+    };
+    let safe = publish_safe_plan(
+        &flagged,
+        inputs.frame,
+        ego.speed(),
+        &cfg.limits,
+        &cfg.reflection,
+    );
+    let published = &safe.published;
+    let plan = match published.kind {
+        CandidateKind::Embedded | CandidateKind::ComfortableStop => cfg
+            .switches
+            .task_plan
+            .then(|| DrivingPlan::label_future(ego.last_step(), &published.waypoints)),
+        _ => motion.plan,
+    };
+    let collided_after = !published.colliding.is_empty();
+    steps.push(TraceStep {
+        stage: if published.kind == CandidateKind::Reflected {
+            "reflection".into()
+        } else {
+            "fallback".into()
+        },
+        role: "note".into(),
+        text: format!(
+            "{}\n{}",
+            safe.note,
+            waypoints_text(&published.waypoints, tf)
+        ),
+        ok: !collided_after,
+        ..TraceStep::default()
+    });
+    reasons.extend(safe.reason.clone());
+    let out = Proposal {
+        waypoints: published.waypoints,
+        source: published.source,
+        plan,
+    };
+    (out, true, collided_after)
+}
+
 /// Plans one frame.
 ///
 /// ```
@@ -1246,91 +1355,28 @@ pub async fn plan_frame(
     // 7. self-reflection, then never a flagged plan while a clear one is at hand
     let t = Instant::now();
     let before_reflection = waypoints;
-    let (mut collided_before, mut collided_after) = (false, false);
-    if sw.reflection {
-        let r = reflect(inputs.frame, &waypoints, &cfg.reflection);
-        collided_before = r.collided_before;
-        collided_after = r.collided_after;
-        let mut detail = r.detail.clone();
-        if r.collided_before {
-            let planned_name = if source == Source::Llm {
-                "LLM plan"
-            } else if waypoints == planned {
-                "embedded plan"
-            } else {
-                "comfortable stop"
-            };
-            // the LLM planned: the embedded reasoner's own plan is a candidate
-            let embedded = match reasoner {
-                Reasoner::OpenAi(_) if source == Source::Llm => {
-                    Some(own_embedded_plan(ego, inputs.frame, &base, cfg))
-                }
-                _ => None,
-            };
-            let reflected = (r.optimised && r.waypoints != waypoints).then_some(r.waypoints);
-            let flagged = FlaggedPlan {
-                waypoints,
-                name: planned_name,
-                source,
-                reflected,
-                embedded,
-                stop: stop(),
-            };
-            let safe =
-                publish_safe_plan(&flagged, inputs.frame, speed, &cfg.limits, &cfg.reflection);
-            if let Some(w) = reflected {
-                detail.push_str(&format!(
-                    "\nReflected Trajectory:\n{}",
-                    waypoints_text(&w, tf)
-                ));
-            }
-            waypoints = safe.published.waypoints;
-            source = safe.published.source;
-            collided_after = !safe.published.colliding.is_empty();
-            if matches!(
-                safe.published.kind,
-                CandidateKind::Embedded | CandidateKind::ComfortableStop
-            ) {
-                plan = sw
-                    .task_plan
-                    .then(|| DrivingPlan::label_future(ego.last_step(), &waypoints));
-            }
-            if let Some(why) = safe.reason {
-                reasons.push(why);
-            }
-            steps.push(TraceStep {
-                stage: "reflection".into(),
-                role: "note".into(),
-                text: detail,
-                ok: !r.collided_after,
-                ..TraceStep::default()
-            });
-            steps.push(TraceStep {
-                stage: if safe.published.kind == CandidateKind::Reflected {
-                    "reflection".into()
-                } else {
-                    "fallback".into()
-                },
-                role: "note".into(),
-                text: format!("{}\n{}", safe.note, waypoints_text(&waypoints, tf)),
-                ok: !collided_after,
-                ..TraceStep::default()
-            });
-        } else {
-            steps.push(TraceStep {
-                stage: "reflection".into(),
-                role: "note".into(),
-                text: detail,
-                ok: !collided_after,
-                ..TraceStep::default()
-            });
-        }
-    } else {
-        steps.push(TraceStep::note(
-            "reflection",
-            "self-reflection switched off",
-        ));
-    }
+    let motion = Proposal {
+        waypoints,
+        source,
+        plan,
+    };
+    let (
+        Proposal {
+            waypoints,
+            source,
+            plan,
+        },
+        collided_before,
+        collided_after,
+    ) = reflection_stage(
+        inputs,
+        reasoner,
+        cfg,
+        motion,
+        (&planned, &base),
+        &mut steps,
+        &mut reasons,
+    );
     latencies.push(("reflection".to_string(), t.elapsed().as_secs_f64()));
 
     FrameOutcome {

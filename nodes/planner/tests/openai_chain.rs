@@ -13,12 +13,14 @@ use agent_driver_planner::chain::{
 use agent_driver_planner::ego::{EgoState, Goal, OdomSample};
 use agent_driver_planner::motion::{check_plausible, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
+use agent_driver_planner::output::plan_result;
 use agent_driver_planner::reflect::{colliding_steps, reflect};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_scripted_llm::{
     Match, RecordedRequest, Reply, ReplyBody, Rule, Script, ScriptedServer,
 };
 use agent_driver_tools::frame::{Object, Vec2};
+use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
 use serde_json::{json, Value};
 
@@ -485,6 +487,17 @@ async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &Cha
         "{}",
         out.reason
     );
+    // and the PlanResult says so
+    let msg = plan_result(&Time::default(), out, TextFrame::Paper);
+    assert_eq!(msg.source, "fallback");
+    assert!(msg.collision_before_reflection && !msg.collision_after_reflection);
+    assert_eq!(msg.reason, out.reason);
+    assert!(msg
+        .waypoints
+        .iter()
+        .zip(&out.waypoints)
+        .all(|(m, w)| m.x == w.x && m.y == w.y));
+    assert!((msg.waypoints_before_reflection[5].x - 30.0).abs() < 1e-9);
     let note = out
         .steps
         .iter()
