@@ -1,7 +1,10 @@
 //! Prints what [`BagReader`] recovers from a bag as one JSON document, for the Python tests
 //! that check our reader against bags written by `rosbags` and `mcap_ros2`.
 //!
-//! `cargo run -p agent_driver_bag --example dump_bag -- BAG [--topic T]... [--start-offset SEC]`
+//! `cargo run -p agent_driver_bag --example dump_bag -- BAG [--topic T]... [--start-offset SEC] [--crc]`
+//!
+//! `--crc` prints each payload's length and CRC-32 (`data_len`, `data_crc32`) instead of its
+//! hex bytes, for bags too large to print whole.
 //!
 //! Exits 0 for an intact bag and 2 when damage was found (the JSON is printed either way).
 
@@ -16,12 +19,17 @@ fn main() -> anyhow::Result<std::process::ExitCode> {
     let mut bag = None;
     let mut topics = BTreeSet::new();
     let mut start_offset = Duration::ZERO;
+    let mut crc = false;
     while let Some(arg) = args.next() {
         match arg.as_str() {
             "--topic" => topics.insert(
                 args.next()
                     .ok_or_else(|| anyhow::anyhow!("--topic needs a value"))?,
             ),
+            "--crc" => {
+                crc = true;
+                true
+            }
             "--start-offset" => {
                 let secs: f64 = args
                     .next()
@@ -37,7 +45,7 @@ fn main() -> anyhow::Result<std::process::ExitCode> {
         };
     }
     let bag = bag.ok_or_else(|| {
-        anyhow::anyhow!("usage: dump_bag BAG [--topic T]... [--start-offset SEC]")
+        anyhow::anyhow!("usage: dump_bag BAG [--topic T]... [--start-offset SEC] [--crc]")
     })?;
     let reader = BagReader::open(&bag)?;
     let mut filter = MessageFilter::new().start_offset(start_offset);
@@ -68,13 +76,23 @@ fn main() -> anyhow::Result<std::process::ExitCode> {
     let messages: Vec<_> = reader
         .messages_filtered(&filter)
         .map(|m| {
-            json!({
+            let mut one = json!({
                 "topic": &*m.topic,
                 "type": &*m.type_name,
                 "log_time": m.log_time,
                 "publish_time": m.publish_time,
-                "data": m.data.iter().map(|b| format!("{b:02x}")).collect::<String>(),
-            })
+            });
+            if crc {
+                one["data_len"] = json!(m.data.len());
+                one["data_crc32"] = json!(crc32fast::hash(&m.data));
+            } else {
+                one["data"] = json!(m
+                    .data
+                    .iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect::<String>());
+            }
+            one
         })
         .collect();
     let damage: Vec<_> = reader
@@ -84,7 +102,7 @@ fn main() -> anyhow::Result<std::process::ExitCode> {
         .collect();
     println!(
         "{}",
-        json!({"topics": topics, "messages": messages, "damage": damage, "files": reader.files()})
+        json!({"topics": topics, "messages": messages, "damage": damage, "files": reader.files(), "storage_id": reader.storage_id()})
     );
     Ok(if reader.damage().is_empty() {
         std::process::ExitCode::SUCCESS

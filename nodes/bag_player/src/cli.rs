@@ -21,7 +21,7 @@ use crate::schedule::Selection;
                   wait_for_subscribers_timeout, clock)."
 )]
 pub struct PlayerArgs {
-    /// Bag directory or .mcap file (or the `bag` parameter).
+    /// Bag directory, .mcap or .db3 file (or the `bag` parameter).
     pub bag: Option<PathBuf>,
     /// Speed factor of the recorded timing (2.0 plays twice as fast) [default: 1].
     #[arg(long)]
@@ -95,7 +95,7 @@ pub const DEFAULT_WAIT: f64 = 10.0;
 /// The parameters that mirror the main flags.
 pub fn param_schema() -> ParamSchema {
     ParamSchema::new()
-        .param(ParamSpec::new("bag", "").description("bag directory or .mcap file"))
+        .param(ParamSpec::new("bag", "").description("bag directory, .mcap or .db3 file"))
         .param(
             ParamSpec::new("rate", DEFAULT_RATE)
                 .range_f64(1e-3, 1e3)

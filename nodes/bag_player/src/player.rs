@@ -19,7 +19,7 @@ use crate::schedule::{self, Keyframe, PlayMessage, Selection, Stamp};
 /// Everything the player needs to know (see [`crate::cli::PlayerArgs`] for the meaning).
 #[derive(Debug, Clone)]
 pub struct PlayerOptions {
-    /// Bag directory or `.mcap` file.
+    /// Bag directory, `.mcap` or `.db3` file.
     pub bag: PathBuf,
     /// Speed factor of the recorded timing.
     pub rate: f64,
@@ -122,7 +122,7 @@ impl fmt::Display for Summary {
 /// Why the player could not run at all.
 #[derive(Debug, thiserror::Error)]
 pub enum PlayError {
-    /// The bag cannot be opened (not a bag, unreadable, no MCAP in it).
+    /// The bag cannot be opened (not a bag, unreadable, no readable storage file in it).
     #[error("cannot open bag: {0}")]
     Open(#[from] agent_driver_bag::BagError),
     /// Nothing to play after filtering.

@@ -20,9 +20,9 @@ struct Cli {
 /// The subcommands, one per job.
 #[derive(Subcommand)]
 enum Command {
-    /// Summarise a rosbag2 (MCAP) bag like `ros2 bag info`; exits 2 for a damaged bag.
+    /// Summarise a rosbag2 bag (MCAP or sqlite3) like `ros2 bag info`; exits 2 for a damaged bag.
     Info {
-        /// Bag directory or .mcap file.
+        /// Bag directory, .mcap or .db3 file.
         bag: PathBuf,
     },
     /// Generate scenario bags with the deterministic simulator (see docs/bags.md).

@@ -267,7 +267,15 @@ fn parse_plan_arg(arg: &str) -> (String, PathBuf) {
     let path = PathBuf::from(arg);
     let label = path
         .file_name()
-        .map(|n| n.to_string_lossy().trim_end_matches(".mcap").to_string())
+        .map(|n| {
+            let name = n.to_string_lossy();
+            let name = name.strip_suffix(".zstd").unwrap_or(&name);
+            [".mcap", ".db3"]
+                .iter()
+                .find_map(|ext| name.strip_suffix(ext))
+                .unwrap_or(name)
+                .to_string()
+        })
         .filter(|n| !n.is_empty())
         .unwrap_or_else(|| arg.to_string());
     (label, path)
@@ -340,4 +348,22 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<Report> {
         eprintln!("wrote {} plots into {}", written.len(), dir.display());
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod plan_arg_tests {
+    use super::parse_plan_arg;
+
+    #[test]
+    fn a_bare_plan_bag_is_labelled_by_its_name_without_the_storage_extension() {
+        for (arg, label) in [
+            ("runs/ours", "ours"),
+            ("runs/ours.mcap", "ours"),
+            ("runs/ours.db3", "ours"),
+            ("runs/ours_0.db3.zstd", "ours_0"),
+            ("mine=runs/x.db3", "mine"),
+        ] {
+            assert_eq!(parse_plan_arg(arg).0, label, "{arg}");
+        }
+    }
 }

@@ -35,7 +35,7 @@ use crate::{read_bag, Keyframe, Skips};
 /// Options of `agent_driver export`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ExportArgs {
-    /// Scenario bags (rosbag2 directories or .mcap files, see docs/bags.md).
+    /// Scenario bags (rosbag2 directories, .mcap or .db3 files, see docs/bags.md).
     #[arg(required = true, num_args = 1.., value_name = "BAG")]
     pub bags: Vec<PathBuf>,
     /// The JSONL file to write (default: standard output).

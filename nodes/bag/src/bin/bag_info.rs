@@ -8,11 +8,11 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-/// Summarise a rosbag2 (MCAP) bag.
+/// Summarise a rosbag2 bag (MCAP or sqlite3 storage).
 #[derive(Parser)]
 #[command(version, about)]
 struct Args {
-    /// Bag directory or .mcap file.
+    /// Bag directory, .mcap or .db3 file.
     bag: PathBuf,
 }
 
