@@ -8,8 +8,10 @@ bags and older metadata versions (4 to 7) assembled from several rosbags-written
 files, and the older table layouts (no `message_definitions`/`metadata`/`schema`, no
 `type_description_hash`, no `offered_qos_profiles`) made by dropping those from a
 rosbags-written file. `rosbags`' own reader must accept every assembled bag too, so the
-layouts are ones another implementation reads. Damaged `.db3` files (truncated, not a
-database, a table missing) give an error that names the file, and never a panic.
+layouts are ones another implementation reads. `agent_driver info`, `eval`, `memory
+build`, `export` and `ablate` give the same output on the sqlite3 copy as on the MCAP
+original. Damaged `.db3` files (truncated, not a database, a table missing) give an error
+that names the file, and never a panic.
 """
 
 from __future__ import annotations
@@ -330,6 +332,21 @@ def test_memory_build_and_export_are_the_same_on_the_sqlite_copy(tmp_path, val_s
     assert outs['sqlite'] == outs['mcap']
     assert outs['mcap'][0].count('\n') > 100
     assert outs['mcap'][1].count('\n') > 100
+
+
+def test_ablate_is_the_same_on_the_sqlite_copy(val_sqlite):
+    train = REPO / 'bags/train'
+    if not (train / 'metadata.yaml').is_file():
+        pytest.skip('bags/train is not there')
+    outs = []
+    for bag in (VAL, val_sqlite):
+        r = run_agent_driver('ablate', '--bag', str(bag), '--train-bags', str(train))
+        assert r.returncode == 0, r.stderr
+        first, rest = r.stdout.split('\n', 1)
+        assert str(bag) in first
+        outs.append(rest)
+    assert outs[1] == outs[0]
+    assert '\nfull ' in outs[0]
 
 
 # ------------------------------------------------------------------ damaged files
