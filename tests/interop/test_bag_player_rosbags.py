@@ -1,8 +1,8 @@
 """bag_player / bag_recorder against independent implementations.
 
-A bag written by Python `rosbags` (our agent_driver_msgs .msg files registered with its
-typestore: OccupancyForecast with 200 x 200 grids, SceneFrame, plus the standard Odometry)
-is played by our `bag_player`; real rclpy (Jazzy wheels, Fast DDS) subscribes in raw mode
+A bag written by Python `rosbags`, in MCAP and in sqlite3 storage (our agent_driver_msgs
+.msg files registered with its typestore: OccupancyForecast with 200 x 200 grids,
+SceneFrame, plus the standard Odometry) is played by our `bag_player`; real rclpy (Jazzy wheels, Fast DDS) subscribes in raw mode
 and decodes with its own type support, while our `bag_recorder` records the same topics.
 Checked: rclpy gets every payload as rosbags serialized it (RTPS may add up to 3 zero
 padding bytes), its decoded grids equal the numpy arrays written, `/clock` carries the
@@ -52,8 +52,12 @@ def typestore():
     return store
 
 
-def write_rosbags_bag(path: Path) -> tuple[dict[str, list[bytes]], list[list[np.ndarray]]]:
-    """The source bag; returns topic -> serialized payloads, and the grids per keyframe."""
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+
+
+def write_rosbags_bag(path: Path, storage: str = "mcap") -> tuple[dict[str, list[bytes]], list[list[np.ndarray]]]:
+    """The source bag in STORAGE (rosbags' MCAP or sqlite3 plugin); returns topic ->
+    serialized payloads, and the grids per keyframe."""
     rng = np.random.default_rng(7)
     store = typestore()
     T = store.types
@@ -70,7 +74,7 @@ def write_rosbags_bag(path: Path) -> tuple[dict[str, list[bytes]], list[list[np.
 
     sent: dict[str, list[bytes]] = {ODOM: [], GRID: [], SCENE: []}
     grids: list[list[np.ndarray]] = []
-    with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+    with Writer(path, version=8, storage_plugin=STORAGES[storage]) as w:
         conns = {topic: w.add_connection(topic, typ.__msgtype__, typestore=store)
                  for topic, typ in ((ODOM, Odometry), (GRID, Forecast), (SCENE, Scene))}
 
@@ -148,7 +152,8 @@ def qos(depth=100):
                       history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
-def test_rosbags_bag_plays_to_rclpy_and_records_byte_for_byte(tmp_path, spawn, rclpy_node):
+@pytest.mark.parametrize("storage", sorted(STORAGES))
+def test_rosbags_bag_plays_to_rclpy_and_records_byte_for_byte(tmp_path, spawn, rclpy_node, storage):
     from agent_driver_msgs.msg import OccupancyForecast, SceneFrame
     from nav_msgs.msg import Odometry
     from rclpy.serialization import deserialize_message
@@ -156,7 +161,7 @@ def test_rosbags_bag_plays_to_rclpy_and_records_byte_for_byte(tmp_path, spawn, r
 
     node, executor = rclpy_node
     src = tmp_path / "rosbags_src"
-    sent, grids = write_rosbags_bag(src)
+    sent, grids = write_rosbags_bag(src, storage)
     total = sum(len(v) for v in sent.values())
 
     # Our reader reads the rosbags bag exactly.
@@ -211,13 +216,14 @@ def test_rosbags_bag_plays_to_rclpy_and_records_byte_for_byte(tmp_path, spawn, r
         assert [bytes.fromhex(m["data"]) for m in doc["messages"] if m["topic"] == topic] == payloads, topic
 
 
-def test_lockstep_with_an_rclpy_planner_stand_in(tmp_path, spawn, rclpy_node):
+@pytest.mark.parametrize("storage", sorted(STORAGES))
+def test_lockstep_with_an_rclpy_planner_stand_in(tmp_path, spawn, rclpy_node, storage):
     from agent_driver_msgs.msg import PlanResult
     from nav_msgs.msg import Odometry
 
     node, executor = rclpy_node
     src = tmp_path / "rosbags_src"
-    write_rosbags_bag(src)
+    write_rosbags_bag(src, storage)
     plans = node.create_publisher(PlanResult, "/agent_driver/plan", qos())
     pending = []  # (due time, header)
     odom_seen = []
