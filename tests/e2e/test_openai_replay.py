@@ -212,11 +212,21 @@ def test_the_openai_reasoner_plans_every_frame_through_the_services(server_facto
     assert len(requests) == sum(p.llm_calls for p in plans)
     assert len(requests) <= 4 * len(plans)
     assert {r["rule"] for r in requests} == {"tools", "reasoning", "motion"}
-    # the scripted plan was taken where it is plausible, rejected (and counted) elsewhere
+    # the scripted plan was taken where it is plausible, rejected (and counted) elsewhere;
+    # a fallback is either such a rejected reply or the safety rule after self-reflection
+    # (a flagged plan replaced by the embedded plan or a comfortable stop, which must then
+    # be clear unless every candidate was flagged)
     by_source = {s: [p for p in plans if p.source == s] for s in ("llm", "reflected", "fallback")}
     assert by_source["llm"] or by_source["reflected"], [p.reason for p in plans]
     for p in by_source["fallback"]:
-        assert p.invalid_outputs >= 1 and "motion plan: invalid reply" in p.reason, p.reason
+        invalid_reply = p.invalid_outputs >= 1 and "motion plan: invalid reply" in p.reason
+        safety_rule = "published the embedded plan" in p.reason or "published a comfortable stop" in p.reason
+        assert invalid_reply or safety_rule or "every candidate is flagged" in p.reason, p.reason
+        if safety_rule and "every candidate is flagged" not in p.reason:
+            assert not p.collision_after_reflection, p.reason
+    for p in plans:
+        if p.collision_after_reflection:
+            assert "every candidate is flagged" in p.reason, p.reason
     for p in plans:
         trace = traces[stamp(p)]
         stages = [s.stage for s in trace.steps]

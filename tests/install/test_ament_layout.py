@@ -18,14 +18,6 @@ REPO = Path(__file__).resolve().parents[2]
 EXPECTED_EXES = {"graph_probe"}
 
 
-@pytest.fixture(scope="module")
-def prefix(tmp_path_factory):
-    prefix = tmp_path_factory.mktemp("install")
-    subprocess.run([str(REPO / "launch_scripts" / "install.sh"), "--debug", "--prefix", str(prefix)],
-                   check=True, timeout=1800)
-    return prefix
-
-
 def sourced_env(prefix: Path) -> dict:
     out = subprocess.run(["bash", "-c", f'. "{prefix}/setup.bash" && env -0'],
                          capture_output=True, check=True,

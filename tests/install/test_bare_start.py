@@ -36,14 +36,6 @@ DOMAIN = "71"
 ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
-@pytest.fixture(scope="module")
-def prefix(tmp_path_factory):
-    prefix = tmp_path_factory.mktemp("install")
-    subprocess.run([str(REPO / "launch_scripts" / "install.sh"), "--debug", "--prefix", str(prefix)],
-                   check=True, timeout=1800)
-    return prefix
-
-
 def ament_prefix_path(prefix: Path) -> str:
     out = subprocess.run(["bash", "-c", f'. "{prefix}/setup.bash" && printf %s "$AMENT_PREFIX_PATH"'],
                          capture_output=True, text=True, check=True,

@@ -18,7 +18,7 @@ pub type Drops = BTreeMap<&'static str, u64>;
 
 /// Frames that are the ego frame already.
 pub const EGO_FRAMES: [&str; 3] = ["base_link", "ego", "lidar_top"];
-/// World frames, converted with the latest odometry.
+/// World frames, converted with the ego pose of the detection's stamp ([`PoseHistory`]).
 pub const WORLD_FRAMES: [&str; 3] = ["map", "odom", "world"];
 
 /// Sanity limits on input objects.
@@ -67,6 +67,44 @@ impl EgoPose {
         let (s, c) = self.yaw.sin_cos();
         let (dx, dy) = (x - self.x, y - self.y);
         (c * dx + s * dy, -s * dx + c * dy)
+    }
+}
+
+/// Recent ego poses by odometry stamp, so that world-frame detections are converted with
+/// the pose of their own instant (as a tf2 lookup at the message stamp would), not with
+/// whatever odometry arrived last: topics are delivered independently, so the next
+/// keyframe's odometry may well come before this keyframe's detections.
+#[derive(Clone, Debug, Default)]
+pub struct PoseHistory {
+    poses: BTreeMap<i64, EgoPose>,
+}
+
+impl PoseHistory {
+    /// How many poses are kept (at 50 Hz odometry, a few seconds).
+    pub const CAPACITY: usize = 256;
+
+    /// Records the pose of odometry stamped `stamp_ns`; the oldest falls out when full.
+    pub fn insert(&mut self, stamp_ns: i64, pose: EgoPose) {
+        self.poses.insert(stamp_ns, pose);
+        while self.poses.len() > Self::CAPACITY {
+            self.poses.pop_first();
+        }
+    }
+
+    /// The pose for a message stamped `stamp_ns`: the one of that stamp, else the nearest
+    /// in time (earlier on a tie); `None` before any odometry.
+    pub fn at(&self, stamp_ns: i64) -> Option<EgoPose> {
+        let before = self.poses.range(..=stamp_ns).next_back();
+        let after = self.poses.range(stamp_ns..).next();
+        match (before, after) {
+            (Some((tb, pb)), Some((ta, pa))) => Some(if stamp_ns - tb <= ta - stamp_ns {
+                *pb
+            } else {
+                *pa
+            }),
+            (Some((_, p)), None) | (None, Some((_, p))) => Some(*p),
+            (None, None) => None,
+        }
     }
 }
 
@@ -218,6 +256,42 @@ pub fn normalise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn pose(x: f64) -> EgoPose {
+        EgoPose {
+            x,
+            y: 0.0,
+            yaw: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_detection_takes_the_pose_of_its_own_stamp_not_the_latest() {
+        let mut h = PoseHistory::default();
+        assert_eq!(h.at(5), None);
+        h.insert(1_000, pose(1.0));
+        // the next keyframe's odometry arrives before this keyframe's detections
+        h.insert(1_500, pose(2.0));
+        assert_eq!(h.at(1_000), Some(pose(1.0)));
+        assert_eq!(h.at(1_500), Some(pose(2.0)));
+        // between stamps: the nearer one, the earlier on a tie
+        assert_eq!(h.at(1_100), Some(pose(1.0)));
+        assert_eq!(h.at(1_400), Some(pose(2.0)));
+        assert_eq!(h.at(1_250), Some(pose(1.0)));
+        // outside the history: its ends
+        assert_eq!(h.at(0), Some(pose(1.0)));
+        assert_eq!(h.at(9_000), Some(pose(2.0)));
+    }
+
+    #[test]
+    fn the_pose_history_is_bounded_and_drops_the_oldest() {
+        let mut h = PoseHistory::default();
+        for i in 0..(PoseHistory::CAPACITY as i64 + 10) {
+            h.insert(i, pose(i as f64));
+        }
+        assert_eq!(h.poses.len(), PoseHistory::CAPACITY);
+        assert_eq!(h.at(0), Some(pose(10.0)));
+    }
 
     fn det(x: f64, y: f64, label: u8) -> DetectedObject {
         let mut o = DetectedObject::default();

@@ -1,14 +1,15 @@
-//! `detection_adapter` executable: DetectedObjects (+ latest odometry for world-frame
-//! input) -> `/agent_driver/world/detections`, dropped items counted on `/diagnostics`.
+//! `detection_adapter` executable: DetectedObjects (+ the odometry of each message's
+//! stamp for world-frame input) -> `/agent_driver/world/detections`, dropped items counted on `/diagnostics`.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use agent_driver_detection_adapter::{normalise, EgoPose, Limits};
+use agent_driver_detection_adapter::{normalise, EgoPose, Limits, PoseHistory};
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldDetections;
 use agent_driver_interfaces::autoware_perception_msgs::msg::DetectedObjects;
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
 use agent_driver_runtime::diagnostics::{Diagnostics, Level};
+use agent_driver_runtime::node::nanos_from_time as stamp_ns;
 use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
 use anyhow::Context as _;
 
@@ -52,7 +53,7 @@ async fn main() -> anyhow::Result<()> {
     let converted = diagnostics.counter("converted");
     diagnostics.spawn_periodic(Duration::from_secs(1), || (Level::Ok, "running".into()));
 
-    let ego: Arc<Mutex<Option<EgoPose>>> = Arc::default();
+    let ego: Arc<Mutex<PoseHistory>> = Arc::default();
     {
         let ego = ego.clone();
         let node = node.clone();
@@ -63,7 +64,9 @@ async fn main() -> anyhow::Result<()> {
                     (msg, _) = odom.recv() => msg,
                 };
                 if let Some(p) = EgoPose::from_odometry(&msg) {
-                    *ego.lock().unwrap_or_else(|p| p.into_inner()) = Some(p);
+                    ego.lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .insert(stamp_ns(&msg.header.stamp), p);
                 }
             }
         });
@@ -73,7 +76,10 @@ async fn main() -> anyhow::Result<()> {
             _ = node.wait_for_shutdown() => break,
             (msg, _info) = sub.recv() => msg,
         };
-        let pose = *ego.lock().unwrap_or_else(|p| p.into_inner());
+        let pose = ego
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .at(stamp_ns(&msg.header.stamp));
         let (out, drops) = normalise(&msg, pose.as_ref(), &limits);
         for (reason, n) in &drops {
             builder.counter(&format!("dropped_{reason}")).add(*n);
