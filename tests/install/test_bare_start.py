@@ -15,6 +15,7 @@ a subcommand), so a bare start must end at once with a usage error, not a panic.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -192,4 +193,22 @@ def test_a_tool_started_bare_says_what_it_needs(prefix, tmp_path, exe):
     assert res.returncode in (1, 2), out
     assert TOOLS[exe] in out, out
     assert "panicked" not in out, out
+    assert list(cwd.iterdir()) == []
+
+
+def test_agent_driver_export_finds_the_commonsense_rules_of_its_install(prefix, tmp_path):
+    # `--commonsense` left out: the rules come from share/agent_driver of the install the
+    # executable is in, not from ./params of the working directory (an empty dir here)
+    (tmp_path / "home").mkdir()
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    out_file = tmp_path / "examples.jsonl"
+    res = subprocess.run([str(prefix / "lib/agent_driver/agent_driver"), "export", str(REPO / "bags/val"),
+                          "--out", str(out_file), "--ratio", "0.05", "--seed", "3"],
+                         cwd=cwd, capture_output=True, text=True, timeout=300,
+                         env=bare_env(prefix, tmp_path / "home", tmp_path / "ros_home"), stdin=subprocess.DEVNULL)
+    out = ANSI.sub("", res.stdout + res.stderr)
+    assert res.returncode == 0, out
+    lines = out_file.read_text().splitlines()
+    assert lines and all(json.loads(line)["messages"] for line in lines), out
     assert list(cwd.iterdir()) == []

@@ -56,6 +56,15 @@ enum MemoryCommand {
     Build(memory_build::MemoryBuildArgs),
 }
 
+/// The package's commonsense rules (`share/agent_driver/params/commonsense` of the install
+/// this executable belongs to, or the checkout's `params/commonsense`), as memory_service
+/// finds them; `None` (so `./params/commonsense`) when no package directory is found.
+fn default_commonsense() -> Option<PathBuf> {
+    agent_driver_runtime::PackageDirs::from_env()
+        .resolve(agent_driver_runtime::PathBase::Share, "params/commonsense")
+        .ok()
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -64,10 +73,14 @@ fn main() -> ExitCode {
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
         Command::Demo(args) => demo::run(&args),
-        Command::Ablate(args) => {
+        Command::Ablate(mut args) => {
+            args.commonsense = args.commonsense.or_else(default_commonsense);
             agent_driver_replay::ablate::run(&args).map(|()| ExitCode::SUCCESS)
         }
-        Command::Export(args) => agent_driver_replay::export::run(&args).map(|_| ExitCode::SUCCESS),
+        Command::Export(mut args) => {
+            args.commonsense = args.commonsense.or_else(default_commonsense);
+            agent_driver_replay::export::run(&args).map(|_| ExitCode::SUCCESS)
+        }
         Command::Memory {
             command: MemoryCommand::Build(args),
         } => memory_build::run(&args).map(|()| ExitCode::SUCCESS),

@@ -34,9 +34,10 @@ pub struct AblateArgs {
     /// Training scenario bags the experience memory is built from.
     #[arg(long, num_args = 1.., value_name = "BAG", required_unless_present = "latency")]
     pub train_bags: Vec<PathBuf>,
-    /// The commonsense rule directory.
-    #[arg(long, value_name = "DIR", default_value = "params/commonsense")]
-    pub commonsense: PathBuf,
+    /// The commonsense rule directory [default: the package's `params/commonsense`:
+    /// `share/agent_driver` of the install, or the checkout; `agent_driver` fills it in].
+    #[arg(long, value_name = "DIR")]
+    pub commonsense: Option<PathBuf>,
     /// Also write the report as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -47,6 +48,16 @@ pub struct AblateArgs {
     /// The PlanResult topic of `--latency`.
     #[arg(long, default_value = "/agent_driver/plan")]
     pub topic: String,
+}
+
+impl AblateArgs {
+    /// The commonsense rule directory: as given, else `params/commonsense` (relative to
+    /// the working directory, for library callers that do not fill it in).
+    pub fn commonsense_dir(&self) -> PathBuf {
+        self.commonsense
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("params/commonsense"))
+    }
 }
 
 /// One configuration of the study.
@@ -363,7 +374,7 @@ pub fn run(args: &AblateArgs) -> Result<()> {
         serde_json::to_string_pretty(&summary)?
     } else {
         let bag = args.bag.as_ref().context("--bag is required")?;
-        let report = ablate(bag, &args.train_bags, &args.commonsense)?;
+        let report = ablate(bag, &args.train_bags, &args.commonsense_dir())?;
         print!("{}", report.table());
         serde_json::to_string_pretty(&report)?
     };

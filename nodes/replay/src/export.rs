@@ -50,13 +50,24 @@ pub struct ExportArgs {
     /// Text-layer convention of the prompts: paper or rep103.
     #[arg(long, default_value = "paper", value_parser = parse_text_frame)]
     pub text_frame: TextFrame,
-    /// The commonsense rule directory.
-    #[arg(long, value_name = "DIR", default_value = "params/commonsense")]
-    pub commonsense: PathBuf,
+    /// The commonsense rule directory [default: the package's `params/commonsense`:
+    /// `share/agent_driver` of the install, or the checkout; `agent_driver` fills it in].
+    #[arg(long, value_name = "DIR")]
+    pub commonsense: Option<PathBuf>,
     /// An experience store (`agent_driver memory build`): the user message then carries
     /// the nearest experience, as the planner's would (never the keyframe's own record).
     #[arg(long, value_name = "STORE")]
     pub memory: Option<PathBuf>,
+}
+
+impl ExportArgs {
+    /// The commonsense rule directory: as given, else `params/commonsense` (relative to
+    /// the working directory, for library callers that do not fill it in).
+    pub fn commonsense_dir(&self) -> PathBuf {
+        self.commonsense
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("params/commonsense"))
+    }
 }
 
 /// Checks a sampling ratio: finite, above 0, at most 1.
@@ -339,7 +350,11 @@ pub fn export_jsonl(
 /// standard error.
 pub fn run(args: &ExportArgs) -> Result<ExportSummary> {
     check_ratio(args.ratio).map_err(anyhow::Error::msg)?;
-    let exporter = Exporter::open(args.text_frame, &args.commonsense, args.memory.as_deref())?;
+    let exporter = Exporter::open(
+        args.text_frame,
+        &args.commonsense_dir(),
+        args.memory.as_deref(),
+    )?;
     // into memory first, so a failed export leaves no half-written file
     let mut buf = Vec::new();
     let s = export_jsonl(&args.bags, &exporter, args.ratio, args.seed, &mut buf)?;
