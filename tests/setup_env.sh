@@ -3,8 +3,9 @@
 #   <repo>/.venv                real ROS 2 Jazzy rclpy (PyPI wheels) + the Python oracles,
 #                               from tests/requirements.txt
 #   <repo>/build/ros_install    our interface packages built against those wheels
-# Idempotent and cheap when nothing changed: pip runs only when requirements.txt changed,
-# the interface build only when its inputs changed. Works from any cwd.
+# Idempotent and cheap when nothing changed: the venv is made anew (and pip runs) only
+# when tests/requirements.txt or tests/requirements-llm.txt changed, the interface build
+# only when its inputs changed. Works from any cwd.
 # Afterwards: `. tests/env.sh` and run tests with `.venv/bin/python` under netns-run.
 # Override the interpreter with PYTHON=/path/to/python3.11 (the wheels are cp311 only).
 set -euo pipefail
@@ -16,6 +17,16 @@ python=${PYTHON:-python3}
 
 log() { printf 'setup_env: %s\n' "$*" >&2; }
 
+# The venv is reused only while both requirement files are what it was made from: a
+# package dropped from a file (or one a venv picked up by hand) must not linger and let a
+# reused venv pass where a new one fails, so any change makes the venv anew.
+stamp="$venv/.agent_driver_requirements.sha256"
+want=$(cat "$req" "$repo/tests/requirements-llm.txt" | sha256sum | cut -d' ' -f1)
+if [ -e "$venv" ] && [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
+  log "requirements changed since $venv was made: making it anew"
+  rm -rf "$venv"
+fi
+
 if [ ! -x "$venv/bin/python3" ]; then
   # The ROS wheels exist for CPython 3.11 only; fail early with a clear message.
   if ! "$python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
@@ -26,9 +37,7 @@ if [ ! -x "$venv/bin/python3" ]; then
   "$python" -m venv "$venv"
 fi
 
-# Reinstall only when requirements.txt changed since the last successful install.
-stamp="$venv/.agent_driver_requirements.sha256"
-want=$(sha256sum "$req" | cut -d' ' -f1)
+# Install once per venv (the stamp is written only after a complete install).
 if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
   log "installing tests/requirements.txt (pip --no-deps: the file is the whole truth)"
   "$venv/bin/python3" -m pip install --disable-pip-version-check -q --no-deps -r "$req"
