@@ -61,3 +61,18 @@ def tools() -> Tools:
 def sample_bag(tools: Tools, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Our writer's sample bag with default options (zstd chunks)."""
     return tools.write(tmp_path_factory.mktemp('ours') / 'sample')
+
+
+def agent_driver_binary() -> Path:
+    """The `agent_driver` command of this checkout's debug build (a plain function: the
+    tests call it from helpers; `from conftest import agent_driver_binary`)."""
+    candidates = []
+    if os.environ.get('CARGO_TARGET_DIR'):
+        candidates.append(Path(os.environ['CARGO_TARGET_DIR']) / 'debug/agent_driver')
+    candidates += [REPO / 'target/rustdds-patched/debug/agent_driver',
+                   REPO / 'target/debug/agent_driver']
+    for c in candidates:
+        if c.is_file():
+            return c
+    pytest.fail('no agent_driver binary; build it first: '
+                'launch_scripts/cargo_patched.sh build -p agent_driver_cli')

@@ -20,7 +20,6 @@ between the conventions), obstacles put on and near the planned and ground-truth
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from conftest import agent_driver_binary
 
 REPO = Path(__file__).resolve().parents[2]
 OURS = REPO / 'msgs/agent_driver_msgs/msg'
@@ -48,19 +48,6 @@ def typestore():
                                         f'agent_driver_msgs/msg/{name}'))
     store.register(types)
     return store
-
-
-def agent_driver_binary() -> Path:
-    candidates = []
-    if os.environ.get('CARGO_TARGET_DIR'):
-        candidates.append(Path(os.environ['CARGO_TARGET_DIR']) / 'debug/agent_driver')
-    candidates += [REPO / 'target/rustdds-patched/debug/agent_driver',
-                   REPO / 'target/debug/agent_driver']
-    for c in candidates:
-        if c.is_file():
-            return c
-    pytest.fail('no agent_driver binary; build it first: '
-                'launch_scripts/cargo_patched.sh build -p agent_driver_cli')
 
 
 # ------------------------------------------------------------------ the reference metric

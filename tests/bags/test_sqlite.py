@@ -17,7 +17,6 @@ that names the file, and never a panic.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sqlite3
 import subprocess
@@ -29,22 +28,10 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from conftest import agent_driver_binary
 
 REPO = Path(__file__).resolve().parents[2]
 VAL = REPO / 'bags/val'
-
-
-def agent_driver() -> Path:
-    candidates = []
-    if os.environ.get('CARGO_TARGET_DIR'):
-        candidates.append(Path(os.environ['CARGO_TARGET_DIR']) / 'debug/agent_driver')
-    candidates += [REPO / 'target/rustdds-patched/debug/agent_driver',
-                   REPO / 'target/debug/agent_driver']
-    for c in candidates:
-        if c.is_file():
-            return c
-    pytest.fail('no agent_driver binary; build it first: '
-                'launch_scripts/cargo_patched.sh build -p agent_driver_cli')
 
 
 def dump(tools, bag: Path, *args: str) -> tuple[int, dict]:
@@ -264,7 +251,7 @@ def test_older_db3_layouts_as_bare_files(tools, tmp_path, val, layout):
 
 
 def run_agent_driver(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(agent_driver()), *args], capture_output=True, text=True,
+    return subprocess.run([str(agent_driver_binary()), *args], capture_output=True, text=True,
                           cwd=REPO, timeout=600)
 
 
