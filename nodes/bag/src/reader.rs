@@ -695,26 +695,29 @@ fn scan_storage_file(file: &Path, bytes: Vec<u8>) -> FileScan {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let (plain, compressed) = match name.strip_suffix(".zstd") {
-        Some(inner) => match zstd_decode(&bytes, MAX_FILE_UNCOMPRESSED) {
-            Ok(plain) => ((plain, inner.to_string()), true),
+    let compressed = name.ends_with(".zstd");
+    let bytes = if compressed {
+        match zstd_decode(&bytes, MAX_FILE_UNCOMPRESSED) {
+            Ok(plain) => plain,
             Err(reason) => {
                 let mut scan = FileScan::new(file, MCAP);
                 scan.damaged(0, DamageKind::Decompress(reason), true);
                 return scan;
             }
-        },
-        None => ((bytes, name), false),
-    };
-    let (bytes, inner_name) = plain;
-    if bytes.starts_with(SQLITE_HEADER) || inner_name.ends_with(".db3") {
-        if compressed {
-            sqlite::scan_bytes(file, &bytes)
-        } else {
-            sqlite::scan_path(file, &bytes)
         }
     } else {
-        scan_file(file, &bytes)
+        bytes
+    };
+    let is_sqlite = bytes.starts_with(SQLITE_HEADER)
+        || name
+            .strip_suffix(".zstd")
+            .unwrap_or(&name)
+            .ends_with(".db3");
+    match (is_sqlite, compressed) {
+        // SQLite reads files: a decompressed database goes through a temporary copy
+        (true, true) => sqlite::scan_bytes(file, &bytes),
+        (true, false) => sqlite::scan_path(file, &bytes),
+        (false, _) => scan_file(file, &bytes),
     }
 }
 

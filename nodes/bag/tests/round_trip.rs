@@ -12,27 +12,12 @@ use agent_driver_bag::{
     History, MessageFilter, Qos, Reliability, WriterOptions,
 };
 
+mod common;
+use common::{point_cdr, string_cdr};
+
 const T0: u64 = 1_700_000_000_000_000_000;
 const STRING_DEF: &str = "string data\n";
 const POINT_DEF: &str = "float64 x\nfloat64 y\nfloat64 z\n";
-
-/// CDR of std_msgs/String.
-fn string_cdr(text: &str) -> Vec<u8> {
-    let mut out = vec![0, 1, 0, 0];
-    out.extend(((text.len() + 1) as u32).to_le_bytes());
-    out.extend(text.as_bytes());
-    out.push(0);
-    out
-}
-
-/// CDR of geometry_msgs/Point.
-fn point_cdr(x: f64, y: f64, z: f64) -> Vec<u8> {
-    let mut out = vec![0, 1, 0, 0];
-    for v in [x, y, z] {
-        out.extend(v.to_le_bytes());
-    }
-    out
-}
 
 /// Writes `n` frames: /text every frame, /point every frame (logged slightly later), so the
 /// bag has two interleaved topics. Returns what was written, in log-time order.

@@ -11,6 +11,9 @@ use std::path::{Path, PathBuf};
 use agent_driver_bag::{bag_info, BagError, BagReader, DamageKind, Reliability};
 use rusqlite::{params, Connection};
 
+mod common;
+use common::string_cdr;
+
 const T0: u64 = 1_700_000_000_000_000_000;
 const QOS_V8: &str = "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false";
 
@@ -23,15 +26,6 @@ enum Layout {
     Humble,
     /// Iron and later: `type_description_hash`, `metadata`, `message_definitions`.
     Iron,
-}
-
-/// CDR of std_msgs/String.
-fn string_cdr(text: &str) -> Vec<u8> {
-    let mut out = vec![0, 1, 0, 0];
-    out.extend(((text.len() + 1) as u32).to_le_bytes());
-    out.extend(text.as_bytes());
-    out.push(0);
-    out
 }
 
 /// A message as written: (topic, type, timestamp, bytes).

@@ -33,7 +33,7 @@ use crate::openai::{
 };
 use crate::plan::DrivingPlan;
 use crate::reflect::{reflect, ReflectionParams};
-use crate::safety::{publish_safe_plan, CandidateKind, FlaggedPlan};
+use crate::safety::{publish_safe_plan, CandidateKind, Checks, FlaggedPlan};
 use agent_driver_llm::{Message, Tool};
 
 /// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
@@ -982,13 +982,13 @@ fn reflection_stage(
         },
         stop: comfortable_stop(ego.speed(), cfg.stop_decel),
     };
-    let safe = publish_safe_plan(
-        &flagged,
-        inputs.frame,
-        ego.speed(),
-        &cfg.limits,
-        &cfg.reflection,
-    );
+    let checks = Checks {
+        frame: inputs.frame,
+        speed: ego.speed(),
+        limits: &cfg.limits,
+        reflection: &cfg.reflection,
+    };
+    let safe = publish_safe_plan(&flagged, &checks);
     let published = &safe.published;
     let plan = match published.kind {
         CandidateKind::Embedded | CandidateKind::ComfortableStop => cfg
@@ -1479,15 +1479,20 @@ mod tests {
         plan_frame(&inputs, &services, &Reasoner::Embedded, cfg).await
     }
 
-    #[tokio::test]
-    async fn the_chain_slows_for_a_stopped_car_and_records_every_stage() {
-        let frame = frame_with_stopped_car(22.0);
+    /// [`run`] with the in-process tool library over `frame` and no fallback.
+    async fn run_local(frame: &Frame, cfg: &ChainConfig, v: f64) -> FrameOutcome {
         let registry = ToolRegistry::new(ToolParams::default());
         let tools = LocalTools {
             registry: &registry,
-            frame: &frame,
+            frame,
         };
-        let out = run(&frame, &tools, None, &ChainConfig::default(), 10.0).await;
+        run(frame, &tools, None, cfg, v).await
+    }
+
+    #[tokio::test]
+    async fn the_chain_slows_for_a_stopped_car_and_records_every_stage() {
+        let frame = frame_with_stopped_car(22.0);
+        let out = run_local(&frame, &ChainConfig::default(), 10.0).await;
         assert!(out.reason.is_empty(), "{}", out.reason);
         assert!(
             out.waypoints[5].x < 22.0 - 2.25 - 2.04,
@@ -1544,11 +1549,6 @@ mod tests {
     #[tokio::test]
     async fn switching_stages_off_is_recorded_and_changes_the_plan() {
         let frame = frame_with_stopped_car(22.0);
-        let registry = ToolRegistry::new(ToolParams::default());
-        let tools = LocalTools {
-            registry: &registry,
-            frame: &frame,
-        };
         let cfg = ChainConfig {
             switches: StageSwitches {
                 tools: false,
@@ -1560,7 +1560,7 @@ mod tests {
             },
             ..ChainConfig::default()
         };
-        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        let out = run_local(&frame, &cfg, 10.0).await;
         assert_eq!(out.tool_calls, 0);
         assert!(out.plan.is_none());
         // constant velocity into the car: reflection flags it
@@ -1582,14 +1582,9 @@ mod tests {
     #[tokio::test]
     async fn an_implausible_plan_becomes_a_comfortable_stop() {
         let frame = Frame::default();
-        let registry = ToolRegistry::new(ToolParams::default());
-        let tools = LocalTools {
-            registry: &registry,
-            frame: &frame,
-        };
         let mut cfg = ChainConfig::default();
         cfg.limits.max_speed = 5.0; // the ego's 10 m/s is now implausible
-        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        let out = run_local(&frame, &cfg, 10.0).await;
         assert_eq!(out.source, Source::Fallback);
         assert!(out.reason.contains("comfortable stop"), "{}", out.reason);
         assert!(out.waypoints[5].x < 30.0 && out.waypoints[0].x > 0.0);
@@ -1604,16 +1599,11 @@ mod tests {
     async fn a_flagged_plan_with_an_implausible_reflection_becomes_a_clear_stop() {
         // no chain of thought: constant velocity, 10 m/s into a car stopped 30 m ahead
         let frame = frame_with_stopped_car(30.0);
-        let registry = ToolRegistry::new(ToolParams::default());
-        let tools = LocalTools {
-            registry: &registry,
-            frame: &frame,
-        };
         let mut cfg = ChainConfig::default();
         cfg.switches.chain_of_thought = false;
         // any sideways move of the optimisation is now implausible
         cfg.limits.max_lateral_jump = 0.05;
-        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        let out = run_local(&frame, &cfg, 10.0).await;
         assert!(out.collided_before);
         assert!((out.before_reflection[5].x - 30.0).abs() < 1e-6);
         assert!(
@@ -1658,14 +1648,9 @@ mod tests {
         if let Some(objects) = frame.objects.as_mut() {
             objects[0].position.y = 1.7;
         }
-        let registry = ToolRegistry::new(ToolParams::default());
-        let tools = LocalTools {
-            registry: &registry,
-            frame: &frame,
-        };
         let mut cfg = ChainConfig::default();
         cfg.switches.chain_of_thought = false;
-        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        let out = run_local(&frame, &cfg, 10.0).await;
         assert!(out.collided_before);
         let r = reflect(&frame, &out.before_reflection, &cfg.reflection);
         assert!(r.optimised && !r.collided_after, "{}", r.detail);
@@ -1683,13 +1668,8 @@ mod tests {
             objects[0].length = 80.0;
             objects[0].width = 30.0;
         }
-        let registry = ToolRegistry::new(ToolParams::default());
-        let tools = LocalTools {
-            registry: &registry,
-            frame: &frame,
-        };
         let cfg = ChainConfig::default();
-        let out = run(&frame, &tools, None, &cfg, 10.0).await;
+        let out = run_local(&frame, &cfg, 10.0).await;
         assert!(out.collided_before && out.collided_after);
         assert!(published_collides(&out, &frame, &cfg));
         assert!(

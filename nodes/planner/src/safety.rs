@@ -43,30 +43,41 @@ pub struct Candidate {
     pub implausible: Option<MotionError>,
 }
 
-impl Candidate {
-    /// Checks `waypoints` with self-reflection's collision check on `frame` and the
-    /// plausibility check for an ego at `speed` m/s.
-    #[allow(clippy::too_many_arguments)]
+/// What every candidate is checked against: self-reflection's collision check on the
+/// frame, and the plausibility limits for the ego's speed.
+#[derive(Clone, Copy, Debug)]
+pub struct Checks<'a> {
+    /// The frame the plan is for.
+    pub frame: &'a Frame,
+    /// The ego's speed, m/s.
+    pub speed: f64,
+    /// The plausibility limits.
+    pub limits: &'a MotionLimits,
+    /// Self-reflection's parameters (its collision check).
+    pub reflection: &'a ReflectionParams,
+}
+
+impl Checks<'_> {
+    /// `waypoints` as a candidate, with both checks' results.
     pub fn assess(
+        &self,
         kind: CandidateKind,
         name: &'static str,
         waypoints: Waypoints,
         source: Source,
-        frame: &Frame,
-        speed: f64,
-        limits: &MotionLimits,
-        reflection: &ReflectionParams,
     ) -> Candidate {
         Candidate {
             kind,
             name,
             waypoints,
             source,
-            colliding: colliding_steps(frame, &waypoints, reflection),
-            implausible: check_plausible(&waypoints, speed, limits).err(),
+            colliding: colliding_steps(self.frame, &waypoints, self.reflection),
+            implausible: check_plausible(&waypoints, self.speed, self.limits).err(),
         }
     }
+}
 
+impl Candidate {
     /// Neither colliding nor implausible.
     pub fn is_clear(&self) -> bool {
         self.colliding.is_empty() && self.implausible.is_none()
@@ -177,13 +188,7 @@ fn with_article(c: &Candidate) -> String {
 /// Checks the candidates for a flagged plan (the reflected plan, the plan itself, the
 /// embedded plan, the comfortable stop; each once) and picks the one to publish with
 /// [`choose_safe_candidate`].
-pub fn publish_safe_plan(
-    f: &FlaggedPlan,
-    frame: &Frame,
-    speed: f64,
-    limits: &MotionLimits,
-    reflection: &ReflectionParams,
-) -> SafePlan {
+pub fn publish_safe_plan(f: &FlaggedPlan, checks: &Checks<'_>) -> SafePlan {
     let reflected_source = if f.source == Source::Fallback {
         Source::Fallback
     } else {
@@ -217,9 +222,7 @@ pub fn publish_safe_plan(
     let mut candidates: Vec<Candidate> = Vec::new();
     for (kind, name, w, source) in proposals.into_iter().flatten() {
         if candidates.iter().all(|c| c.waypoints != w) {
-            candidates.push(Candidate::assess(
-                kind, name, w, source, frame, speed, limits, reflection,
-            ));
+            candidates.push(checks.assess(kind, name, w, source));
         }
     }
     // the plan itself is always a candidate, so there is a choice
@@ -367,18 +370,13 @@ mod tests {
             ..Frame::default()
         };
         let (lim, rp) = (MotionLimits::default(), ReflectionParams::default());
-        let a = |w: Waypoints| {
-            Candidate::assess(
-                CandidateKind::Planned,
-                "plan",
-                w,
-                Source::Embedded,
-                &frame,
-                8.0,
-                &lim,
-                &rp,
-            )
+        let checks = Checks {
+            frame: &frame,
+            speed: 8.0,
+            limits: &lim,
+            reflection: &rp,
         };
+        let a = |w: Waypoints| checks.assess(CandidateKind::Planned, "plan", w, Source::Embedded);
         // 8 m/s straight through the car 12 m ahead: flagged from 1.0 s until past it
         let into = a(constant_velocity(8.0));
         assert!(!into.is_clear());
