@@ -5,3 +5,5 @@ detection_adapter:
     output_topic: /agent_driver/world/detections
     max_dimension: 30.0
     max_range: 200.0
+    # seconds a world-frame detection waits for the odometry of its stamp (tf2-filter style)
+    odometry_wait: 0.5

@@ -152,7 +152,10 @@ def world(ros_domain_id, spawn):
             for key, function, args in probes:
                 if (s, key) not in held:
                     r = peer.call(s, function, args)
-                    if r.ok and " available for this frame" not in r.text:
+                    # a frame counts once its part is in; detections also need their
+                    # objects (converted with the odometry of their stamp, not dropped)
+                    if r.ok and " available for this frame" not in r.text \
+                            and not (key == "det" and r.text.startswith("None:")):
                         held.add((s, key))
     yield peer
     dp.__del__()

@@ -220,7 +220,10 @@ def world(rclpy_context, spawn, interface_packages):
                         next_pub = time.monotonic() + 0.3
                     peer.executor.spin_once(timeout_sec=0.02)
                 r = future.result()
-                if r is not None and r.ok and " available for this frame" not in r.text:
+                # detections also need their objects (converted with the odometry of
+                # their stamp, not dropped for want of it)
+                if r is not None and r.ok and " available for this frame" not in r.text \
+                        and not (function == "get_all_object_detections" and r.text.startswith("None:")):
                     break
     yield peer
     peer.close()

@@ -2,7 +2,8 @@
 //! `agent_driver_msgs/WorldDetections` in base_link, with per-frame integer ids (the order
 //! of the kept objects), short class names, and bad objects dropped with a counted reason.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
+use std::time::{Duration, Instant};
 
 use agent_driver_interfaces::agent_driver_msgs::msg::{WorldDetections, WorldObject};
 use agent_driver_interfaces::autoware_perception_msgs::msg::{
@@ -10,6 +11,7 @@ use agent_driver_interfaces::autoware_perception_msgs::msg::{
 };
 use agent_driver_interfaces::geometry_msgs::msg::{Point, Vector3};
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
+use agent_driver_runtime::node::nanos_from_time;
 use agent_driver_tools::convert::yaw_of;
 use agent_driver_tools::textframe::normalise_angle;
 
@@ -91,21 +93,140 @@ impl PoseHistory {
         }
     }
 
-    /// The pose for a message stamped `stamp_ns`: the one of that stamp, else the nearest
-    /// in time (earlier on a tie); `None` before any odometry.
+    /// The pose for a message stamped `stamp_ns`: the one of that stamp, else interpolated
+    /// between the two around it (as tf2 does), else the nearest end of the history when
+    /// the stamp lies outside it; `None` before any odometry.
     pub fn at(&self, stamp_ns: i64) -> Option<EgoPose> {
         let before = self.poses.range(..=stamp_ns).next_back();
         let after = self.poses.range(stamp_ns..).next();
         match (before, after) {
-            (Some((tb, pb)), Some((ta, pa))) => Some(if stamp_ns - tb <= ta - stamp_ns {
-                *pb
-            } else {
-                *pa
-            }),
+            (Some((tb, pb)), Some((ta, pa))) => {
+                if ta == tb {
+                    return Some(*pb);
+                }
+                let f = (stamp_ns - tb) as f64 / (ta - tb) as f64;
+                Some(EgoPose {
+                    x: pb.x + f * (pa.x - pb.x),
+                    y: pb.y + f * (pa.y - pb.y),
+                    yaw: normalise_angle(pb.yaw + f * normalise_angle(pa.yaw - pb.yaw)),
+                })
+            }
             (Some((_, p)), None) | (None, Some((_, p))) => Some(*p),
             (None, None) => None,
         }
     }
+
+    /// The stamp of the newest pose, if any.
+    pub fn newest(&self) -> Option<i64> {
+        self.poses.last_key_value().map(|(t, _)| *t)
+    }
+}
+
+/// A detection message with the pose to convert it with (`None`: none known).
+pub type Released = (DetectedObjects, Option<EgoPose>);
+
+/// Holds world-frame detections until the odometry of their instant has arrived, as a tf2
+/// message filter holds a message until its transform can be looked up. Without it, a
+/// detection delivered before the odometry of its stamp (the topics are independent, and
+/// a peer's odometry writer may be discovered after its detection writer) would be
+/// converted with an older pose, or dropped for want of any. A message waits at most
+/// `wait`; then it goes out with the best pose known (none: its objects are dropped as
+/// `no_odometry`). Ego-frame messages need no pose and pass straight through.
+#[derive(Debug)]
+pub struct PoseGate {
+    history: PoseHistory,
+    pending: VecDeque<(Instant, DetectedObjects)>,
+    wait: Duration,
+}
+
+impl PoseGate {
+    /// At most this many messages wait; one more releases the oldest with what is known.
+    pub const MAX_PENDING: usize = 32;
+
+    /// A gate holding world-frame messages for at most `wait`.
+    pub fn new(wait: Duration) -> Self {
+        PoseGate {
+            history: PoseHistory::default(),
+            pending: VecDeque::new(),
+            wait,
+        }
+    }
+
+    /// The poses seen so far.
+    pub fn history(&self) -> &PoseHistory {
+        &self.history
+    }
+
+    /// Records an odometry pose; returns the waiting messages it completes, oldest first.
+    pub fn on_pose(&mut self, stamp_ns: i64, pose: EgoPose) -> Vec<Released> {
+        self.history.insert(stamp_ns, pose);
+        let mut out = Vec::new();
+        let mut i = 0;
+        while i < self.pending.len() {
+            if self.covered(stamp_ns_of(&self.pending[i].1)) {
+                let (_, msg) = self.pending.remove(i).expect("index checked");
+                out.push(self.release(msg));
+            } else {
+                i += 1;
+            }
+        }
+        out
+    }
+
+    /// Takes a detection message received at `now`; returns what can go out now (this
+    /// message when it needs no pose or its pose is known, and the oldest waiting one if
+    /// the queue overflowed).
+    pub fn on_detections(&mut self, msg: DetectedObjects, now: Instant) -> Vec<Released> {
+        let world = WORLD_FRAMES.contains(&msg.header.frame_id.as_str());
+        if !world || self.covered(stamp_ns_of(&msg)) {
+            return vec![self.release(msg)];
+        }
+        self.pending.push_back((now, msg));
+        let mut out = Vec::new();
+        while self.pending.len() > Self::MAX_PENDING {
+            let (_, oldest) = self.pending.pop_front().expect("queue is not empty");
+            out.push(self.release(oldest));
+        }
+        out
+    }
+
+    /// Releases the messages that have waited `wait` or longer by `now`, oldest first.
+    pub fn expire(&mut self, now: Instant) -> Vec<Released> {
+        let mut out = Vec::new();
+        while let Some((since, _)) = self.pending.front() {
+            if now.saturating_duration_since(*since) < self.wait {
+                break;
+            }
+            let (_, msg) = self.pending.pop_front().expect("queue is not empty");
+            out.push(self.release(msg));
+        }
+        out
+    }
+
+    /// When the oldest waiting message times out, if any waits.
+    pub fn next_deadline(&self) -> Option<Instant> {
+        self.pending.front().map(|(since, _)| *since + self.wait)
+    }
+
+    /// How many messages wait.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// True when odometry at or after `stamp_ns` has arrived, so the pose of that instant
+    /// is known exactly or by interpolation.
+    fn covered(&self, stamp_ns: i64) -> bool {
+        self.history.newest().is_some_and(|t| t >= stamp_ns)
+    }
+
+    fn release(&self, msg: DetectedObjects) -> Released {
+        let pose = self.history.at(stamp_ns_of(&msg));
+        (msg, pose)
+    }
+}
+
+fn stamp_ns_of(msg: &DetectedObjects) -> i64 {
+    nanos_from_time(&msg.header.stamp)
 }
 
 /// Short name of an Autoware class label.
@@ -274,13 +395,102 @@ mod tests {
         h.insert(1_500, pose(2.0));
         assert_eq!(h.at(1_000), Some(pose(1.0)));
         assert_eq!(h.at(1_500), Some(pose(2.0)));
-        // between stamps: the nearer one, the earlier on a tie
-        assert_eq!(h.at(1_100), Some(pose(1.0)));
-        assert_eq!(h.at(1_400), Some(pose(2.0)));
-        assert_eq!(h.at(1_250), Some(pose(1.0)));
+        // between stamps: interpolated (x and the shorter way round in yaw)
+        assert_eq!(h.at(1_100).map(|p| p.x), Some(1.2));
+        assert_eq!(h.at(1_250).map(|p| p.x), Some(1.5));
         // outside the history: its ends
         assert_eq!(h.at(0), Some(pose(1.0)));
         assert_eq!(h.at(9_000), Some(pose(2.0)));
+    }
+
+    #[test]
+    fn yaw_interpolates_across_the_pi_seam() {
+        let mut h = PoseHistory::default();
+        let at = |yaw| EgoPose {
+            x: 0.0,
+            y: 0.0,
+            yaw,
+        };
+        h.insert(0, at(3.0));
+        h.insert(100, at(-3.0));
+        // 3.0 -> -3.0 is 0.283 rad the short way (through pi), not 6 rad the long way
+        let mid = h.at(50).unwrap().yaw;
+        assert!((mid.abs() - std::f64::consts::PI).abs() < 1e-9, "{mid}");
+        let q = h.at(25).unwrap().yaw;
+        assert!(
+            (q - (3.0 + 0.25 * (2.0 * std::f64::consts::PI - 6.0))).abs() < 1e-9,
+            "{q}"
+        );
+    }
+
+    fn world_msg(stamp_ns: i64) -> DetectedObjects {
+        let mut m = DetectedObjects::default();
+        m.header.frame_id = "map".into();
+        m.header.stamp.sec = (stamp_ns / 1_000_000_000) as i32;
+        m.header.stamp.nanosec = (stamp_ns % 1_000_000_000) as u32;
+        m.objects.push(det(20.0, 0.0, ObjectClassification::CAR));
+        m
+    }
+
+    #[test]
+    fn a_detection_before_its_odometry_waits_for_it() {
+        let t0 = Instant::now();
+        let mut g = PoseGate::new(Duration::from_millis(500));
+        // nothing known yet: the message waits instead of losing its objects
+        assert!(g.on_detections(world_msg(1_000_000_000), t0).is_empty());
+        assert_eq!(g.pending(), 1);
+        assert_eq!(g.next_deadline(), Some(t0 + Duration::from_millis(500)));
+        // an older pose does not cover it
+        assert!(g.on_pose(500_000_000, pose(0.0)).is_empty());
+        // its own odometry releases it with that pose
+        let out = g.on_pose(1_000_000_000, pose(10.0));
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].1, Some(pose(10.0)));
+        let (w, drops) = normalise(&out[0].0, out[0].1.as_ref(), &Limits::default());
+        assert!(drops.is_empty(), "{drops:?}");
+        assert!((w.objects[0].position.x - 10.0).abs() < 1e-9);
+        assert_eq!(g.pending(), 0);
+        // once odometry runs ahead, a detection goes straight out (interpolated pose)
+        g.on_pose(2_000_000_000, pose(20.0));
+        let out = g.on_detections(world_msg(1_500_000_000), t0);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].1, Some(pose(15.0)));
+    }
+
+    #[test]
+    fn a_detection_whose_odometry_never_comes_goes_out_after_the_wait() {
+        let t0 = Instant::now();
+        let mut g = PoseGate::new(Duration::from_millis(200));
+        assert!(g.on_detections(world_msg(5), t0).is_empty());
+        assert!(g.expire(t0 + Duration::from_millis(199)).is_empty());
+        let out = g.expire(t0 + Duration::from_millis(200));
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].1, None);
+        let (w, drops) = normalise(&out[0].0, None, &Limits::default());
+        assert_eq!((w.dropped, drops.get("no_odometry")), (1, Some(&1)));
+        // with an older pose known, the timed-out message gets that one
+        g.on_pose(1, pose(3.0));
+        g.on_detections(world_msg(9), t0);
+        assert_eq!(g.expire(t0 + Duration::from_secs(1))[0].1, Some(pose(3.0)));
+    }
+
+    #[test]
+    fn ego_frame_detections_never_wait_and_the_queue_is_bounded() {
+        let t0 = Instant::now();
+        let mut g = PoseGate::new(Duration::from_secs(10));
+        let mut ego = world_msg(7);
+        ego.header.frame_id = "base_link".into();
+        assert_eq!(g.on_detections(ego, t0).len(), 1);
+        for i in 0..PoseGate::MAX_PENDING as i64 {
+            assert!(g.on_detections(world_msg(i), t0).is_empty());
+        }
+        let out = g.on_detections(world_msg(99), t0);
+        assert_eq!(out.len(), 1);
+        assert_eq!(
+            out[0].0.header.stamp.nanosec, 0,
+            "the oldest goes out first"
+        );
+        assert_eq!(g.pending(), PoseGate::MAX_PENDING);
     }
 
     #[test]

@@ -1,10 +1,9 @@
 //! `detection_adapter` executable: DetectedObjects (+ the odometry of each message's
 //! stamp for world-frame input) -> `/agent_driver/world/detections`, dropped items counted on `/diagnostics`.
 
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use agent_driver_detection_adapter::{normalise, EgoPose, Limits, PoseHistory};
+use agent_driver_detection_adapter::{normalise, EgoPose, Limits, PoseGate};
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldDetections;
 use agent_driver_interfaces::autoware_perception_msgs::msg::DetectedObjects;
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
@@ -12,6 +11,14 @@ use agent_driver_runtime::diagnostics::{Diagnostics, Level};
 use agent_driver_runtime::node::nanos_from_time as stamp_ns;
 use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
 use anyhow::Context as _;
+
+/// Sleeps until `deadline`, or forever when there is none.
+async fn sleep_until(deadline: Option<Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d.into()).await,
+        None => std::future::pending().await,
+    }
+}
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
@@ -34,7 +41,9 @@ async fn main() -> anyhow::Result<()> {
                     "/agent_driver/world/detections",
                 ))
                 .param(ParamSpec::new("max_dimension", 30.0).range_f64(0.1, 1000.0))
-                .param(ParamSpec::new("max_range", 200.0).range_f64(1.0, 10000.0)),
+                .param(ParamSpec::new("max_range", 200.0).range_f64(1.0, 10000.0))
+                // how long a world-frame detection waits for the odometry of its stamp
+                .param(ParamSpec::new("odometry_wait", 0.5).range_f64(0.0, 10.0)),
         )
         .build()
         .context("cannot start detection_adapter")?;
@@ -45,6 +54,7 @@ async fn main() -> anyhow::Result<()> {
         max_dimension: node.param("max_dimension")?,
         max_range: node.param("max_range")?,
     };
+    let wait_s: f64 = node.param("odometry_wait")?;
     let sub = node.subscription::<DetectedObjects>(&input, qos::default())?;
     let odom = node.subscription::<Odometry>(&odom_topic, qos::default())?;
     let publisher = node.publisher::<WorldDetections>(&output, qos::default())?;
@@ -53,41 +63,46 @@ async fn main() -> anyhow::Result<()> {
     let converted = diagnostics.counter("converted");
     diagnostics.spawn_periodic(Duration::from_secs(1), || (Level::Ok, "running".into()));
 
-    let ego: Arc<Mutex<PoseHistory>> = Arc::default();
-    {
-        let ego = ego.clone();
-        let node = node.clone();
-        tokio::spawn(async move {
-            loop {
-                let msg = tokio::select! {
-                    _ = node.wait_for_shutdown() => break,
-                    (msg, _) = odom.recv() => msg,
-                };
-                if let Some(p) = EgoPose::from_odometry(&msg) {
-                    ego.lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .insert(stamp_ns(&msg.header.stamp), p);
-                }
-            }
-        });
-    }
+    // One task owns the gate: odometry, detections and the wait timer all go through it,
+    // so a detection released by its odometry keeps the order the gate gives it.
+    let mut gate = PoseGate::new(Duration::from_secs_f64(wait_s));
+    let waited = builder.counter("waited_for_odometry");
+    let timed_out = builder.counter("odometry_wait_timed_out");
     loop {
-        let msg = tokio::select! {
+        let deadline = gate.next_deadline();
+        let released = tokio::select! {
             _ = node.wait_for_shutdown() => break,
-            (msg, _info) = sub.recv() => msg,
+            (msg, _) = odom.recv() => match EgoPose::from_odometry(&msg) {
+                Some(p) => {
+                    let out = gate.on_pose(stamp_ns(&msg.header.stamp), p);
+                    waited.add(out.len() as u64);
+                    out
+                }
+                None => Vec::new(),
+            },
+            (msg, _info) = sub.recv() => gate.on_detections(msg, Instant::now()),
+            _ = sleep_until(deadline) => {
+                let out = gate.expire(Instant::now());
+                timed_out.add(out.len() as u64);
+                for (msg, _) in &out {
+                    tracing::warn!(
+                        "no odometry at or after stamp {} within {wait_s} s; converted with the nearest known pose",
+                        stamp_ns(&msg.header.stamp)
+                    );
+                }
+                out
+            }
         };
-        let pose = ego
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .at(stamp_ns(&msg.header.stamp));
-        let (out, drops) = normalise(&msg, pose.as_ref(), &limits);
-        for (reason, n) in &drops {
-            builder.counter(&format!("dropped_{reason}")).add(*n);
-            tracing::warn!("dropped {n} object(s): {reason}");
-        }
-        converted.inc();
-        if let Err(e) = publisher.publish(out).await {
-            tracing::warn!("publish on {output}: {e}");
+        for (msg, pose) in released {
+            let (out, drops) = normalise(&msg, pose.as_ref(), &limits);
+            for (reason, n) in &drops {
+                builder.counter(&format!("dropped_{reason}")).add(*n);
+                tracing::warn!("dropped {n} object(s): {reason}");
+            }
+            converted.inc();
+            if let Err(e) = publisher.publish(out).await {
+                tracing::warn!("publish on {output}: {e}");
+            }
         }
     }
     Ok(())
