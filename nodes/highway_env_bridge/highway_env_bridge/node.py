@@ -1,0 +1,405 @@
+"""The bridge node (real rclpy): perception out, plans in, lockstep on simulated time.
+
+Per keyframe it publishes, in docs/bags.md's order, odometry, acceleration, the mission
+goal, detections, predictions, the occupancy forecast, the BEV map and last the
+SceneFrame, all stamped with the keyframe's simulated time, then waits (bounded by
+``--plan-timeout``; a timeout is counted as a miss, never a hang) for the PlanResult of
+that stamp, and tracks the planner's ``/planning/trajectory`` of that stamp. ``/clock``
+advances with every simulation step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import array
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from . import episode as ep
+from .frames import yaw_to_quaternion
+from .perception import FORECAST_TIMES, PREDICTION_DT, GridSpec, NoiseModel
+
+#: The graph's input topics (the bridge waits for a subscriber on each before starting).
+TOPICS = {
+    "odom": "/localization/kinematic_state",
+    "accel": "/localization/acceleration",
+    "goal": "/planning/mission_goal",
+    "det": "/perception/object_recognition/detection/objects",
+    "pred": "/perception/object_recognition/objects",
+    "occ": "/perception/occupancy/forecast",
+    "map": "/perception/map/bev",
+    "scene": "/agent_driver/scene",
+}
+PLAN_TOPIC = "/agent_driver/plan"
+TRAJECTORY_TOPIC = "/planning/trajectory"
+TRACE_TOPIC = "/agent_driver/trace"
+ADD_EXPERIENCE = "/agent_driver/memory/add_experience"
+#: While the graph has answered nothing yet, the first keyframe is sent again this often
+#: (its first copy can reach a planner whose subscriptions are not matched yet).
+FIRST_RESEND_S = 2.0
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The bridge's command line (docs/closed_loop.md, "the bridge contract")."""
+    p = argparse.ArgumentParser(prog="highway_env_bridge", description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", help="episode seeds, comma-separated, in order")
+    p.add_argument("--lanes", type=int, default=4)
+    p.add_argument("--density", type=float, default=2.0)
+    p.add_argument("--steps", type=int, default=30, help="decision seconds per episode")
+    p.add_argument("--policy", choices=["graph", "idm", "constant_velocity"], default="graph")
+    p.add_argument("--variant", default=None, help="label written into the results")
+    p.add_argument("--out", type=Path, help="directory for episodes.jsonl (and recordings)")
+    p.add_argument("--plan-timeout", type=float, default=10.0)
+    p.add_argument("--startup-timeout", type=float, default=60.0)
+    p.add_argument("--record", action="store_true", help="an animated GIF per episode")
+    p.add_argument("--learn", action="store_true",
+                   help="add each finished episode's keyframes to the experience memory")
+    p.add_argument("--sim-hz", type=int, default=10)
+    p.add_argument("--position-noise", type=float, default=NoiseModel().position_sigma)
+    p.add_argument("--speed-noise", type=float, default=NoiseModel().speed_sigma)
+    p.add_argument("--yaw-noise", type=float, default=NoiseModel().yaw_sigma)
+    p.add_argument("--miss-rate", type=float, default=NoiseModel().miss_rate)
+    p.add_argument("--plot-summary", type=Path, help="draw OUT/summary.json as a PNG (with --out FILE)")
+    a = p.parse_args(argv)
+    if a.plot_summary is None and (a.seeds is None or a.out is None):
+        p.error("--seeds and --out are required")
+    return a
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """Entry point of the ``highway_env_bridge`` executable."""
+    argv = sys.argv[1:] if argv is None else argv
+    # rclpy's own arguments (--ros-args ...) are not ours
+    ours = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    a = parse_args(ours)
+    if a.plot_summary is not None:
+        from .plot import plot_summary
+        plot_summary(a.plot_summary, a.out)
+        return 0
+    seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    a.out.mkdir(parents=True, exist_ok=True)
+    setting = ep.Setting(lanes=a.lanes, density=a.density, steps=a.steps, sim_hz=a.sim_hz)
+    noise = NoiseModel(a.position_noise, a.speed_noise, a.yaw_noise, a.miss_rate)
+    variant = a.variant or a.policy
+    bridge = None
+    if a.policy == "graph":
+        bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout)
+    results = a.out / "episodes.jsonl"
+    failures = 0
+    try:
+        for i, seed in enumerate(seeds):
+            frames = [] if a.record else None
+            kfs = [] if (a.learn and bridge is not None) else None
+            planner = bridge if bridge is not None else (
+                ep.ConstantVelocityPlanner() if a.policy == "constant_velocity" else None)
+            on_step = bridge.publish_clock if bridge is not None else None
+            try:
+                record = ep.run_episode(setting, seed, i, a.policy, planner, noise=noise,
+                                        on_step=on_step, frames=frames, keyframes_out=kfs)
+            except Exception as e:  # noqa: BLE001 — one broken episode must not end the run
+                record = {"seed": seed, "policy": a.policy, "lanes": a.lanes,
+                          "density": a.density, "steps": a.steps, "outcome": "error",
+                          "error": f"{type(e).__name__}: {e}"}
+            record["variant"] = variant
+            record["experiences"] = bridge.experiences if (bridge and a.learn) else 0
+            if record["outcome"] == "error":
+                failures += 1
+            if frames:
+                write_gif(frames, a.out / f"episode-{seed}.gif")
+            if kfs is not None and record["outcome"] != "error":
+                bridge.learn(kfs, record)
+            with results.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+            print(f"highway_env_bridge: episode {i + 1}/{len(seeds)} seed {seed} {record['outcome']} "
+                  f"{record.get('sim_time', 0.0):.1f} s {record.get('mean_speed') or 0.0:.1f} m/s",
+                  flush=True)
+    finally:
+        if bridge is not None:
+            bridge.close()
+    return 1 if failures else 0
+
+
+def write_gif(frames: list, path: Path) -> None:
+    """An animated GIF of the rendered keyframes (0.25 s each: twice real time)."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=250, loop=0,
+                   optimize=True)
+
+
+class GraphBridge:
+    """rclpy node: publishes keyframes, waits for their plans (the ``Planner`` of episode)."""
+
+    def __init__(self, argv: list[str], plan_timeout: float, startup_timeout: float):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
+
+        from agent_driver_msgs.msg import (BevMap, MissionGoal, OccupancyForecast, PlanResult,
+                                           ReasoningTrace, SceneFrame)
+        from agent_driver_msgs.srv import AddExperience
+        from autoware_perception_msgs.msg import DetectedObjects, PredictedObjects
+        from autoware_planning_msgs.msg import Trajectory
+        from geometry_msgs.msg import AccelWithCovarianceStamped
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+
+        rclpy.init(args=["highway_env_bridge"] + (argv[argv.index("--ros-args"):] if "--ros-args" in argv else []))
+        self._rclpy = rclpy
+        self.node = rclpy.create_node("highway_env_bridge")
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+        types = {"odom": Odometry, "accel": AccelWithCovarianceStamped, "goal": MissionGoal,
+                 "det": DetectedObjects, "pred": PredictedObjects, "occ": OccupancyForecast,
+                 "map": BevMap, "scene": SceneFrame}
+        self.pubs = {k: self.node.create_publisher(types[k], TOPICS[k], qos) for k in TOPICS}
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", qos)
+        self.plans: dict[int, object] = {}
+        self.trajectories: dict[int, object] = {}
+        self.node.create_subscription(PlanResult, PLAN_TOPIC, self._on_plan, qos)
+        self.node.create_subscription(Trajectory, TRAJECTORY_TOPIC, self._on_trajectory, qos)
+        # the planner's memory keys by stamp (learning stores experiences under them)
+        self.memory_keys: dict[int, dict] = {}
+        self.node.create_subscription(ReasoningTrace, TRACE_TOPIC, self._on_trace, qos)
+        self.add_experience = self.node.create_client(AddExperience, ADD_EXPERIENCE)
+        self.plan_timeout = plan_timeout
+        self.answered_any = False
+        self.experiences = 0
+        self.grid = GridSpec()
+        self._wait_for_graph(startup_timeout)
+
+    # ------------------------------------------------------------------ DDS plumbing
+    def _on_plan(self, msg) -> None:
+        self.plans[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
+
+    def _on_trace(self, msg) -> None:
+        from .learning import memory_key
+
+        key = memory_key(msg)
+        if key is not None:
+            self.memory_keys[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = key
+
+    def _on_trajectory(self, msg) -> None:
+        self.trajectories[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
+
+    def _wait_for_graph(self, timeout: float) -> None:
+        """Until every input topic has a subscriber and the plan topic a publisher (or
+        ``timeout``: then it goes on, and the first keyframe is resent until answered)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            missing = [t for t in TOPICS.values() if self.node.count_subscribers(t) == 0]
+            if self.node.count_publishers(PLAN_TOPIC) == 0:
+                missing.append(PLAN_TOPIC)
+            if not missing:
+                # discovery done; give the matched endpoints a moment to exchange data
+                self._spin_for(1.0)
+                return
+            self._spin_for(0.1)
+        print(f"highway_env_bridge: the graph is not complete after {timeout:.0f} s "
+              f"(missing {missing}); starting anyway", file=sys.stderr, flush=True)
+
+    def _spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def publish_clock(self, stamp_ns: int) -> None:
+        """/clock at a simulation step's time."""
+        from rosgraph_msgs.msg import Clock
+
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def close(self) -> None:
+        """Ends the node."""
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+    # ------------------------------------------------------------------ lockstep
+    def plan(self, kf: ep.Keyframe) -> Optional[ep.Reply]:
+        """Publishes ``kf`` and waits for its PlanResult (None after the timeout)."""
+        msgs = keyframe_messages(kf, self.grid)
+        stamp = kf.stamp_ns
+        self.publish_clock(stamp)
+        sent = time.monotonic()
+        self._publish(msgs)
+        deadline = sent + self.plan_timeout
+        last_send = sent
+        while stamp not in self.plans:
+            now = time.monotonic()
+            if now >= deadline:
+                print(f"highway_env_bridge: no plan for {kf.frame_token} within "
+                      f"{self.plan_timeout:.1f} s (a miss)", file=sys.stderr, flush=True)
+                return None
+            if not self.answered_any and now - last_send >= FIRST_RESEND_S:
+                self._publish(msgs)
+                last_send = now
+            self.executor.spin_once(timeout_sec=0.01)
+        latency_ms = (time.monotonic() - sent) * 1000.0
+        self.answered_any = True
+        # the trajectory of the same stamp is published next to the PlanResult
+        grace = time.monotonic() + 0.2
+        while stamp not in self.trajectories and time.monotonic() < grace:
+            self.executor.spin_once(timeout_sec=0.01)
+        result = self.plans.pop(stamp)
+        traj = self.trajectories.pop(stamp, None)
+        for old in [s for s in self.plans if s < stamp]:
+            del self.plans[old]
+        for old in [s for s in self.trajectories if s < stamp]:
+            del self.trajectories[old]
+        if traj is not None and len(traj.points) >= 7:
+            waypoints = [(p.pose.position.x, p.pose.position.y) for p in traj.points[1:7]]
+        else:
+            waypoints = [(p.x, p.y) for p in result.waypoints]
+        if len(waypoints) != 6 or not all(math.isfinite(c) for w in waypoints for c in w):
+            print(f"highway_env_bridge: unusable plan for {kf.frame_token} "
+                  f"({len(waypoints)} waypoints); a miss", file=sys.stderr, flush=True)
+            return None
+        return ep.Reply(waypoints, source=result.source, reason=result.reason,
+                        driving_plan=result.driving_plan, latency_ms=latency_ms)
+
+    def _publish(self, msgs: list) -> None:
+        for key, msg in msgs:
+            self.pubs[key].publish(msg)
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, kfs: list, record: dict) -> None:
+        """Adds the episode's keyframes with a full 3 s driven future to the experience
+        memory (AddExperience), unless the episode ended in a collision or off the road
+        (its last 3 s would teach what led there)."""
+        try:
+            if record["outcome"] == "success":
+                self._learn(kfs, record)
+        finally:
+            self.memory_keys.clear()
+
+    def _learn(self, kfs: list, record: dict) -> None:
+        from .learning import experiences_of
+
+        if not self.add_experience.wait_for_service(timeout_sec=5.0):
+            print("highway_env_bridge: no AddExperience service; nothing learnt",
+                  file=sys.stderr, flush=True)
+            return
+        added = 0
+        # the trace of the last keyframe may still be on its way
+        self._spin_for(0.2)
+        for req in experiences_of(kfs, record, self.memory_keys):
+            future = self.add_experience.call_async(req)
+            end = time.monotonic() + 10.0
+            while not future.done() and time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.05)
+            r = future.result() if future.done() else None
+            if r is not None and r.ok:
+                added += 1
+        self.experiences += 1
+        print(f"highway_env_bridge: learnt {added} keyframes of seed {record['seed']}",
+              file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------- messages
+def _stamp(stamp_ns: int):
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def _header(stamp_ns: int, frame: str):
+    from std_msgs.msg import Header
+
+    return Header(stamp=_stamp(stamp_ns), frame_id=frame)
+
+
+def _pose(x: float, y: float, yaw: float, z: float = 0.0):
+    from geometry_msgs.msg import Point, Pose, Quaternion
+
+    qx, qy, qz, qw = yaw_to_quaternion(yaw)
+    return Pose(position=Point(x=float(x), y=float(y), z=float(z)),
+                orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
+
+
+def _grid_msg(grid: GridSpec, stamp_ns: int, data: np.ndarray):
+    from nav_msgs.msg import MapMetaData, OccupancyGrid
+
+    info = MapMetaData(resolution=float(grid.resolution), width=grid.width, height=grid.height,
+                       origin=_pose(grid.x_min, grid.y_min, 0.0))
+    info.map_load_time = _stamp(stamp_ns)
+    return OccupancyGrid(header=_header(stamp_ns, "base_link"), info=info,
+                         data=array.array("b", np.ascontiguousarray(data, dtype=np.int8).tobytes()))
+
+
+def keyframe_messages(kf: ep.Keyframe, grid: GridSpec) -> list:
+    """(topic key, message) pairs of one keyframe, in docs/bags.md's order."""
+    from agent_driver_msgs.msg import BevMap, MapLayer, MissionGoal, OccupancyForecast, SceneFrame
+    from autoware_perception_msgs.msg import (
+        DetectedObject, DetectedObjects, ObjectClassification, PredictedObject,
+        PredictedObjects, PredictedPath, Shape)
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import AccelWithCovarianceStamped, Vector3
+    from nav_msgs.msg import Odometry
+    from unique_identifier_msgs.msg import UUID
+
+    s = kf.stamp_ns
+    odom = Odometry(header=_header(s, "map"), child_frame_id="base_link")
+    odom.pose.pose = _pose(kf.ego.x, kf.ego.y, kf.ego.yaw)
+    odom.twist.twist.linear.x = float(kf.speed)
+    odom.twist.twist.angular.z = float(kf.yaw_rate)
+    accel = AccelWithCovarianceStamped(header=_header(s, "base_link"))
+    accel.accel.accel.linear.x = float(kf.acceleration)
+    goal = MissionGoal(header=_header(s, "base_link"), command=MissionGoal.FORWARD)
+
+    labels = {"car": ObjectClassification.CAR, "truck": ObjectClassification.TRUCK}
+    det = DetectedObjects(header=_header(s, "base_link"))
+    pred = PredictedObjects(header=_header(s, "base_link"))
+    for f in kf.perception.forecasts:
+        b = f.box
+        cls = [ObjectClassification(label=labels.get(b.label, ObjectClassification.UNKNOWN),
+                                    probability=0.9)]
+        shape = Shape(type=Shape.BOUNDING_BOX,
+                      dimensions=Vector3(x=float(b.length), y=float(b.width), z=float(b.height)))
+        o = DetectedObject(existence_probability=float(b.existence), classification=cls, shape=shape)
+        o.kinematics.pose_with_covariance.pose = _pose(b.x, b.y, b.yaw, b.height / 2)
+        o.kinematics.has_position_covariance = True
+        cov = [0.0] * 36
+        cov[0] = cov[7] = 0.01
+        o.kinematics.pose_with_covariance.covariance = cov
+        o.kinematics.orientation_availability = 2  # AVAILABLE
+        o.kinematics.twist_with_covariance.twist.linear.x = float(b.speed)
+        o.kinematics.has_twist = True
+        det.objects.append(o)
+        p = PredictedObject(object_id=UUID(uuid=list(int(b.object_id).to_bytes(16, "big"))),
+                            existence_probability=float(b.existence), classification=cls, shape=shape)
+        p.kinematics.initial_pose_with_covariance.pose = _pose(b.x, b.y, b.yaw, b.height / 2)
+        p.kinematics.initial_twist_with_covariance.twist.linear.x = float(b.speed)
+        sec, ns = divmod(int(round(PREDICTION_DT * 1e9)), 1_000_000_000)
+        p.kinematics.predicted_paths.append(PredictedPath(
+            path=[_pose(x, y, yaw, b.height / 2) for x, y, yaw in f.poses],
+            time_step=Duration(sec=sec, nanosec=ns), confidence=float(f.confidence)))
+        pred.objects.append(p)
+    occ = OccupancyForecast(header=_header(s, "base_link"), frame_times=list(FORECAST_TIMES),
+                            frames=[_grid_msg(grid, s, g) for g in kf.perception.occupancy])
+    bev = BevMap(header=_header(s, "base_link"),
+                 layers=[MapLayer(name=n, grid=_grid_msg(grid, s, g))
+                         for n, g in kf.perception.layers.items()])
+    scene = SceneFrame(header=_header(s, "base_link"), scene_token=kf.scene_token,
+                       frame_token=kf.frame_token, frame_index=kf.index)
+    return [("odom", odom), ("accel", accel), ("goal", goal), ("det", det), ("pred", pred),
+            ("occ", occ), ("map", bev), ("scene", scene)]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
