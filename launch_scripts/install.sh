@@ -55,6 +55,15 @@ mkdir -p "$prefix/share/ament_index/resource_index/packages" "$prefix/lib/$pkg" 
 while read -r _ bin; do
   install -m 755 "$target/$bin" "$prefix/lib/$pkg/$bin"
 done <<< "$bins"
+# the Python bridge node, as ament_python lays one out: its executable in lib/<pkg>, its
+# package in lib/python3/site-packages (the executable finds it there; setup.bash puts it
+# on PYTHONPATH too)
+install -m 755 "$root/nodes/highway_env_bridge/bin/highway_env_bridge" "$prefix/lib/$pkg/highway_env_bridge"
+pydir="$prefix/lib/python3/site-packages"
+rm -rf "$pydir/highway_env_bridge"
+mkdir -p "$pydir"
+cp -r "$root/nodes/highway_env_bridge/highway_env_bridge" "$pydir/"
+find "$pydir/highway_env_bridge" -name __pycache__ -prune -exec rm -rf {} +
 install -m 644 "$root/launch_scripts/package.xml" "$prefix/share/$pkg/package.xml"
 rm -rf "$prefix/share/$pkg/params" "$prefix/share/$pkg/launch"
 cp -r "$root/params" "$prefix/share/$pkg/params"
@@ -65,6 +74,7 @@ cat > "$prefix/setup.bash" <<SETUP
 _ad_prefix="\$(cd "\$(dirname "\${BASH_SOURCE[0]}")" && pwd)"
 export AMENT_PREFIX_PATH="\$_ad_prefix\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}"
 export PATH="\$_ad_prefix/lib/$pkg\${PATH:+:\$PATH}"
+export PYTHONPATH="\$_ad_prefix/lib/python3/site-packages\${PYTHONPATH:+:\$PYTHONPATH}"
 unset _ad_prefix
 SETUP
 echo "installed $(wc -l <<< "$bins") executables of $pkg into $prefix ($profile)"

@@ -29,7 +29,8 @@ REPO = Path(__file__).resolve().parents[2]
 NODES = ["memory_service", "tool_server", "detection_adapter", "prediction_adapter",
          "occupancy_adapter", "map_adapter", "planner", "graph_probe"]
 # tool -> a phrase its usage error must contain
-TOOLS = {"bag_player": "no bag given", "bag_recorder": "--output", "agent_driver": "Usage"}
+TOOLS = {"bag_player": "no bag given", "bag_recorder": "--output", "agent_driver": "Usage",
+         "highway_env_bridge": "--seeds and --out are required"}
 UP_S = 4.0          # a node must still run after this long
 STOP_S = 20.0       # and exit within this after SIGINT
 # a domain of its own, so that nothing else in the namespace talks to these nodes

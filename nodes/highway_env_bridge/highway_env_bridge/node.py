@@ -20,11 +20,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
-
-from . import episode as ep
-from .frames import yaw_to_quaternion
-from .perception import FORECAST_TIMES, PREDICTION_DT, GridSpec, NoiseModel
+# Only the standard library at import time: the command line (and its usage errors)
+# works with any python3; numpy, highway-env and rclpy are loaded once they are needed.
 
 #: The graph's input topics (the bridge waits for a subscriber on each before starting).
 TOPICS = {
@@ -62,10 +59,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--learn", action="store_true",
                    help="add each finished episode's keyframes to the experience memory")
     p.add_argument("--sim-hz", type=int, default=10)
-    p.add_argument("--position-noise", type=float, default=NoiseModel().position_sigma)
-    p.add_argument("--speed-noise", type=float, default=NoiseModel().speed_sigma)
-    p.add_argument("--yaw-noise", type=float, default=NoiseModel().yaw_sigma)
-    p.add_argument("--miss-rate", type=float, default=NoiseModel().miss_rate)
+    # perception errors (perception.NoiseModel's defaults)
+    p.add_argument("--position-noise", type=float, default=0.1, help="m, Gaussian sigma")
+    p.add_argument("--speed-noise", type=float, default=0.2, help="m/s, Gaussian sigma")
+    p.add_argument("--yaw-noise", type=float, default=0.01, help="rad, Gaussian sigma")
+    p.add_argument("--miss-rate", type=float, default=0.0, help="probability an object is missed")
     p.add_argument("--plot-summary", type=Path, help="draw OUT/summary.json as a PNG (with --out FILE)")
     a = p.parse_args(argv)
     if a.plot_summary is None and (a.seeds is None or a.out is None):
@@ -83,6 +81,9 @@ def main(argv: Optional[list[str]] = None) -> int:
         from .plot import plot_summary
         plot_summary(a.plot_summary, a.out)
         return 0
+    from . import episode as ep
+    from .perception import NoiseModel
+
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
     a.out.mkdir(parents=True, exist_ok=True)
     setting = ep.Setting(lanes=a.lanes, density=a.density, steps=a.steps, sim_hz=a.sim_hz)
@@ -139,6 +140,8 @@ class GraphBridge:
     """rclpy node: publishes keyframes, waits for their plans (the ``Planner`` of episode)."""
 
     def __init__(self, argv: list[str], plan_timeout: float, startup_timeout: float):
+        from .perception import GridSpec
+
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy, HistoryPolicy
@@ -230,8 +233,11 @@ class GraphBridge:
         self._rclpy.try_shutdown()
 
     # ------------------------------------------------------------------ lockstep
-    def plan(self, kf: ep.Keyframe) -> Optional[ep.Reply]:
-        """Publishes ``kf`` and waits for its PlanResult (None after the timeout)."""
+    def plan(self, kf):
+        """Publishes ``kf`` (an ``episode.Keyframe``) and waits for its PlanResult: an
+        ``episode.Reply``, or None after the timeout."""
+        from . import episode as ep
+
         msgs = keyframe_messages(kf, self.grid)
         stamp = kf.stamp_ns
         self.publish_clock(stamp)
@@ -327,12 +333,15 @@ def _header(stamp_ns: int, frame: str):
 def _pose(x: float, y: float, yaw: float, z: float = 0.0):
     from geometry_msgs.msg import Point, Pose, Quaternion
 
+    from .frames import yaw_to_quaternion
+
     qx, qy, qz, qw = yaw_to_quaternion(yaw)
     return Pose(position=Point(x=float(x), y=float(y), z=float(z)),
                 orientation=Quaternion(x=qx, y=qy, z=qz, w=qw))
 
 
-def _grid_msg(grid: GridSpec, stamp_ns: int, data: np.ndarray):
+def _grid_msg(grid, stamp_ns: int, data):
+    import numpy as np
     from nav_msgs.msg import MapMetaData, OccupancyGrid
 
     info = MapMetaData(resolution=float(grid.resolution), width=grid.width, height=grid.height,
@@ -342,8 +351,10 @@ def _grid_msg(grid: GridSpec, stamp_ns: int, data: np.ndarray):
                          data=array.array("b", np.ascontiguousarray(data, dtype=np.int8).tobytes()))
 
 
-def keyframe_messages(kf: ep.Keyframe, grid: GridSpec) -> list:
-    """(topic key, message) pairs of one keyframe, in docs/bags.md's order."""
+def keyframe_messages(kf, grid) -> list:
+    """(topic key, message) pairs of one keyframe (an ``episode.Keyframe``, on a
+    ``perception.GridSpec``), in docs/bags.md's order."""
+    from .perception import FORECAST_TIMES, PREDICTION_DT
     from agent_driver_msgs.msg import BevMap, MapLayer, MissionGoal, OccupancyForecast, SceneFrame
     from autoware_perception_msgs.msg import (
         DetectedObject, DetectedObjects, ObjectClassification, PredictedObject,
