@@ -131,7 +131,8 @@ class Tracker:
     lookahead_max: float = 30.0    # m
     speed_gain: float = 1.5        # 1/s on the speed error
     position_gain: float = 0.4     # 1/s² on the along-track error
-    max_accel: float = 5.0         # highway-env's ContinuousAction range
+    max_accel: float = 5.0         # m/s², the vehicle's limits (episode.ACCELERATION_RANGE)
+    max_decel: float = 9.0
     max_steer: float = math.pi / 4
 
     def command(self, plan: Plan, pose: Pose2D, speed: float, t: float) -> Command:
@@ -144,7 +145,7 @@ class Tracker:
         v_ref = plan.speed(t)
         accel = (plan.acceleration(t) + self.speed_gain * (v_ref - speed)
                  + self.position_gain * (s_ref - s_now))
-        accel = max(-self.max_accel, min(self.max_accel, accel))
+        accel = max(-self.max_decel, min(self.max_accel, accel))
         # steering: pursue a point ahead along the path
         ld = min(self.lookahead_max, max(self.lookahead_min, self.lookahead_time * max(speed, 0.0)))
         target = point_at(path, s_now + ld)

@@ -15,13 +15,22 @@ from . import control
 from .frames import Pose2D, heading_to_yaw, wrap
 from .perception import GridSpec, NoiseModel, Perception, perceive
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # no display, ever
+# No display, ever: SDL's offscreen driver (highway-env turns its viewer off altogether
+# under the "dummy" driver, so that one would render black frames)
+if os.environ.get("SDL_VIDEODRIVER") in (None, "", "dummy"):
+    os.environ["SDL_VIDEODRIVER"] = "offscreen"
 
 #: Keyframe period (s): the planner plans every 0.5 s of simulated time, as in the bags.
 KEYFRAME_DT = 0.5
 #: First stamp of episode i: EPOCH + i * EPISODE_GAP s (a scene gap > 5 s, docs/bags.md).
 EPOCH_S = 1_600_000_000
 EPISODE_GAP_S = 1000
+#: The ego's physical acceleration range (m/s²): a passenger car brakes up to about 9 m/s²
+#: on dry asphalt. highway-env's default (+-5) is weaker than its own IDM traffic brakes
+#: (6 m/s²), which would make a car ahead that brakes hard unavoidable whatever is planned.
+ACCELERATION_RANGE = (-9.0, 5.0)
+#: Front-wheel angle limit (rad), highway-env's default.
+STEERING_LIMIT = math.pi / 4
 #: Speed the IDM + MOBIL baseline ego aims for (the lanes' speed limit).
 IDM_TARGET_SPEED = 30.0
 
@@ -53,7 +62,9 @@ def make_env(setting: Setting, render: bool = False):
         "duration": setting.steps + 5,  # the bridge ends the episode, not the time limit
         "simulation_frequency": setting.sim_hz,
         "policy_frequency": setting.sim_hz,
-        "action": {"type": "ContinuousAction", "longitudinal": True, "lateral": True},
+        "action": {"type": "ContinuousAction", "longitudinal": True, "lateral": True,
+                   "acceleration_range": list(ACCELERATION_RANGE),
+                   "steering_range": [-STEERING_LIMIT, STEERING_LIMIT]},
         "observation": {"type": "Kinematics"},
         "offroad_terminal": True,
         "offscreen_rendering": True,
@@ -167,7 +178,7 @@ def use_idm_ego(env_u) -> None:
 
 def run_episode(setting: Setting, seed: int, episode_index: int, policy: str,
                 planner: Optional[Planner], *, noise: NoiseModel = NoiseModel(),
-                grid: GridSpec = GridSpec(), tracker: control.Tracker = control.Tracker(),
+                grid: GridSpec = GridSpec(), tracker: Optional[control.Tracker] = None,
                 on_step: Optional[Callable[[int], None]] = None,
                 frames: Optional[list] = None, keyframes_out: Optional[list] = None,
                 scene_prefix: str = "hw") -> dict:
@@ -179,6 +190,8 @@ def run_episode(setting: Setting, seed: int, episode_index: int, policy: str,
     ``frames`` collects rendered RGB frames with the plan drawn (``--record``);
     ``keyframes_out`` collects (keyframe, reply) pairs (for learning).
     """
+    tracker = tracker or control.Tracker(max_accel=ACCELERATION_RANGE[1], max_decel=-ACCELERATION_RANGE[0],
+                                         max_steer=STEERING_LIMIT)
     env = make_env(setting, render=frames is not None)
     try:
         return _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracker,
@@ -251,9 +264,7 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
             cmd = tracker.command(plan, pose, float(ego.speed), t)
             m.lateral_errors.append(abs(cmd.lateral_error))
             m.speed_errors.append(abs(cmd.speed_error))
-            # highway-env: action in [-1, 1] over acceleration (-5, 5) and steering
-            # (-pi/4, pi/4); its steering sign is REP 103's mirror image
-            action = np.array([cmd.acceleration / 5.0, -cmd.steering / (math.pi / 4)])
+            action = to_action(cmd)
         try:
             env.step(action)
         except Exception as e:  # noqa: BLE001 — a simulator failure ends the episode, recorded
@@ -312,6 +323,14 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
         "speed_error_max": _max(m.speed_errors),
         "scene_token": scene,
     }
+
+
+def to_action(cmd: control.Command) -> np.ndarray:
+    """highway-env's ContinuousAction for a command: each in [-1, 1], mapped linearly onto
+    ACCELERATION_RANGE and the steering range; its steering sign is REP 103's mirror image."""
+    lo, hi = ACCELERATION_RANGE
+    a = 2.0 * (cmd.acceleration - lo) / (hi - lo) - 1.0
+    return np.clip(np.array([a, -cmd.steering / STEERING_LIMIT]), -1.0, 1.0)
 
 
 def _mean(xs):

@@ -97,7 +97,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         for i, seed in enumerate(seeds):
             frames = [] if a.record else None
-            kfs = [] if (a.learn and bridge is not None) else None
+            kfs = [] if (a.record or (a.learn and bridge is not None)) else None
             planner = bridge if bridge is not None else (
                 ep.ConstantVelocityPlanner() if a.policy == "constant_velocity" else None)
             on_step = bridge.publish_clock if bridge is not None else None
@@ -114,7 +114,9 @@ def main(argv: Optional[list[str]] = None) -> int:
                 failures += 1
             if frames:
                 write_gif(frames, a.out / f"episode-{seed}.gif")
-            if kfs is not None and record["outcome"] != "error":
+            if a.record and kfs:
+                write_keyframe_log(kfs, a.out / f"episode-{seed}.keyframes.jsonl")
+            if a.learn and bridge is not None and kfs is not None and record["outcome"] != "error":
                 bridge.learn(kfs, record)
             with results.open("a") as f:
                 f.write(json.dumps(record) + "\n")
@@ -134,6 +136,25 @@ def write_gif(frames: list, path: Path) -> None:
     images = [Image.fromarray(f) for f in frames]
     images[0].save(path, save_all=True, append_images=images[1:], duration=250, loop=0,
                    optimize=True)
+
+
+def write_keyframe_log(kfs: list, path: Path) -> None:
+    """One JSON line per keyframe: the ego, what perception reported, and the plan that
+    came back (with its source and reason), so a recorded episode can be read afterwards."""
+    with path.open("w") as f:
+        for kf, reply in kfs:
+            f.write(json.dumps({
+                "index": kf.index, "stamp_ns": kf.stamp_ns, "sim_time": kf.sim_time,
+                "ego": {"x": kf.ego.x, "y": kf.ego.y, "yaw": kf.ego.yaw, "speed": kf.speed,
+                        "acceleration": kf.acceleration, "lane_lateral": kf.lane_lateral},
+                "objects": [{"id": b.object_id, "x": round(b.x, 2), "y": round(b.y, 2),
+                             "yaw": round(b.yaw, 3), "speed": round(b.speed, 2)}
+                            for b in kf.perception.boxes],
+                "plan": None if reply is None else {
+                    "waypoints": [[round(x, 3), round(y, 3)] for x, y in reply.waypoints],
+                    "source": reply.source, "reason": reply.reason,
+                    "driving_plan": reply.driving_plan, "latency_ms": reply.latency_ms},
+            }) + "\n")
 
 
 class GraphBridge:

@@ -79,3 +79,33 @@ def test_keyframes_carry_the_scene_and_stamps_half_a_second_apart():
     assert stamps[0] == (1_600_000_000 + 2 * 1000) * 1_000_000_000
     assert s.seen[3].frame_token == "hw_l3_d1_s7_003"
     assert {len(kf.perception.occupancy) for kf in s.seen} == {5}
+
+
+def test_recording_renders_frames_with_the_plan_drawn():
+    frames = []
+    s = Scripted(lambda kf: [(12.5 * k, 0.0) for k in range(1, 7)])
+    run_episode(Setting(lanes=3, density=1.0, steps=2, vehicles=3), 1, 0, "graph", s, frames=frames)
+    assert len(frames) == 5  # 4 keyframes and the end
+    f = frames[1]
+    assert f.ndim == 3 and f.shape[2] == 3 and f.mean() > 20  # the road, not a black frame
+    red = (f[:, :, 0] > 200) & (f[:, :, 1] < 60) & (f[:, :, 2] < 60)
+    assert red.sum() > 50  # the planned trajectory
+
+
+def test_commands_map_onto_the_continuous_action_ranges():
+    from highway_env_bridge.control import Command
+    from highway_env_bridge.episode import to_action
+
+    assert to_action(Command(0.0, 0.0, 0, 0))[0] == pytest.approx(2 * 9 / 14 - 1)
+    assert to_action(Command(-9.0, 0.0, 0, 0)).tolist() == [-1.0, 0.0]
+    assert to_action(Command(5.0, 0.2, 0, 0)).tolist() == pytest.approx([1.0, -0.2 / (3.141592653589793 / 4)])
+    assert to_action(Command(-20.0, 3.0, 0, 0)).tolist() == [-1.0, -1.0]
+
+
+def test_the_ego_brakes_as_hard_as_a_car_can():
+    # a stop from 25 m/s within 2 s asks for 12.5 m/s²: the ego brakes at its 9 m/s² limit
+    stop = Scripted(lambda kf: [(max(0.0, kf.speed * 0.5 * k - 6.25 * (0.5 * k) ** 2), 0.0)
+                                 if 0.5 * k < kf.speed / 12.5 else (kf.speed ** 2 / 25.0, 0.0)
+                                 for k in range(1, 7)])
+    r = run_episode(EMPTY, 1, 0, "graph", stop)
+    assert r["max_abs_accel"] == pytest.approx(9.0, abs=0.01)
