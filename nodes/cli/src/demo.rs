@@ -9,15 +9,16 @@
 //! whenever the planner is deterministic (the embedded reasoner is).
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
 use agent_driver_bag::{BagReader, BagWriter, WriterOptions};
 use anyhow::{bail, Context, Result};
+
+use crate::graph::{
+    check_executables, fresh_dir, in_parallel, run_logged, GraphArgs, Managed, MemoryArgs, Progress,
+};
 
 /// The planner's result topic (what is recorded and scored).
 const PLAN_TOPIC: &str = "/agent_driver/plan";
@@ -51,57 +52,21 @@ pub struct DemoArgs {
     /// ROS_DOMAIN_ID of the first graph; worker i uses this + i.
     #[arg(long, default_value_t = 42)]
     pub domain_id: u16,
-    /// The planner's reasoner: `embedded` (offline, deterministic) or `openai` (any
-    /// OpenAI-compatible endpoint; key from the environment variable the planner's
-    /// params name, never from the command line).
-    #[arg(long, default_value = "embedded", value_parser = ["embedded", "openai"])]
-    pub reasoner: String,
-    /// Base URL of the OpenAI-compatible endpoint (with `--reasoner openai`).
-    #[arg(long, value_name = "URL")]
-    pub llm_base_url: Option<String>,
-    /// Model name at that endpoint (with `--reasoner openai`).
-    #[arg(long)]
-    pub llm_model: Option<String>,
-    /// Name of the environment variable holding the endpoint's API key (the key itself
-    /// is never an argument, a parameter, a log line or a bag entry).
-    #[arg(long, value_name = "VAR")]
-    pub llm_api_key_env: Option<String>,
-    /// Extra parameter rules for the nodes, `[NODE:]NAME:=VALUE` (repeatable).
-    #[arg(short = 'p', long = "param", value_name = "RULE")]
-    pub params: Vec<String>,
-    /// Directory of the node executables [default: beside this program].
-    #[arg(long, value_name = "DIR")]
-    pub bin_dir: Option<PathBuf>,
-    /// Directory of the params files [default: ./params].
-    #[arg(long, value_name = "DIR", default_value = "params")]
-    pub params_dir: PathBuf,
+    /// The reasoner, its endpoint, the executables and params.
+    #[command(flatten)]
+    pub graph: GraphArgs,
     /// Seconds the player waits for each keyframe's PlanResult before moving on.
     #[arg(long, default_value_t = 30.0)]
     pub lockstep_timeout: f64,
-    /// How long the planner waits for the rest of a keyframe after its first part (ms).
-    /// Lockstep replay sends nothing new meanwhile, so a long wait costs nothing and
-    /// keeps a loaded machine from planning on half a keyframe.
-    #[arg(long, default_value_t = 5000)]
-    pub keyframe_wait_ms: u64,
-    /// Timeout of one CallTool / QueryMemory call of the planner (ms); the tool and
-    /// memory stage deadlines get 4x and 2x that. Generous for the same reason: on a
-    /// loaded machine a slow answer must not turn into a fallback plan.
-    #[arg(long, default_value_t = 5000)]
-    pub service_timeout_ms: u64,
     /// Seconds to wait for the graph to come up before replaying anyway.
     #[arg(long, default_value_t = 60.0)]
     pub startup_timeout: f64,
     /// Also draw one BEV PNG per scene into OUT/plots.
     #[arg(long)]
     pub plot: bool,
-    /// The experience store the memory service serves; built from `--train-bags` when
-    /// it does not exist yet.
-    #[arg(
-        long,
-        default_value = "target/memory/experience.sqlite",
-        value_name = "FILE"
-    )]
-    pub memory_store: PathBuf,
+    /// The experience store.
+    #[command(flatten)]
+    pub memory: MemoryArgs,
     /// Replay only the first N scenes of the bag (all when absent); the metrics score
     /// those scenes only.
     #[arg(long, value_name = "N")]
@@ -109,9 +74,6 @@ pub struct DemoArgs {
     /// Replay only the first N keyframes (after `--scenes`); for slow LLMs.
     #[arg(long, value_name = "N")]
     pub keyframes: Option<usize>,
-    /// Training bags the experience store is built from.
-    #[arg(long, default_value = "bags/train", value_name = "BAG")]
-    pub train_bags: Vec<PathBuf>,
 }
 
 /// One worker's processes and files.
@@ -128,50 +90,15 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
     if args.workers == 0 || args.workers > 32 {
         bail!("--workers must be 1..=32, got {}", args.workers);
     }
-    if args.reasoner == "openai" && args.llm_base_url.is_none() {
-        bail!("--reasoner openai needs --llm-base-url (and usually --llm-model)");
-    }
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe()
-            .context("locating this program")?
-            .parent()
-            .map(Path::to_path_buf)
-            .context("this program has no directory")?,
-    };
-    for exe in ["bag_player", "bag_recorder", "planner", "tool_server"] {
-        if !bin_dir.join(exe).is_file() {
-            bail!(
-                "no {exe} in {} (build the workspace's binaries, or give --bin-dir)",
-                bin_dir.display()
-            );
-        }
-    }
-    if args.out.exists() {
-        std::fs::remove_dir_all(&args.out)
-            .with_context(|| format!("clearing {}", args.out.display()))?;
-    }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    args.graph.check()?;
+    let bin_dir = args.graph.bin_dir()?;
+    check_executables(
+        &bin_dir,
+        &["bag_player", "bag_recorder", "planner", "tool_server"],
+    )?;
+    fresh_dir(&args.out)?;
 
-    if !args.memory_store.exists() {
-        eprintln!(
-            "demo: building the experience memory {} from {}",
-            args.memory_store.display(),
-            args.train_bags
-                .iter()
-                .map(|b| b.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        crate::memory_build::run(&crate::memory_build::MemoryBuildArgs {
-            bags: args.train_bags.clone(),
-            out: args.memory_store.clone(),
-            overwrite: false,
-            jsonl: None,
-        })?;
-    }
-    let store = std::path::absolute(&args.memory_store)?;
+    let store = args.memory.ensure("demo")?;
 
     if args.scenes == Some(0) || args.keyframes == Some(0) {
         bail!("--scenes and --keyframes must be at least 1");
@@ -209,28 +136,13 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         total,
         scenario.display(),
         workers.len(),
-        args.reasoner
+        args.graph.reasoner
     );
 
-    let progress = Progress::new(total);
+    let progress = Progress::new(total, "keyframes");
     let started = Instant::now();
-    let results: Vec<Result<PathBuf>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = workers
-            .iter()
-            .map(|w| {
-                let progress = progress.clone();
-                let bin_dir = bin_dir.clone();
-                let store = store.clone();
-                scope.spawn(move || run_worker(args, &bin_dir, &store, w, &progress))
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(anyhow::anyhow!("worker thread panicked")))
-            })
-            .collect()
+    let results = in_parallel(&workers, |w| {
+        run_worker(args, &bin_dir, &store, w, &progress)
     });
     progress.finish();
     let elapsed = started.elapsed();
@@ -254,7 +166,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
         scenario: scenario.clone(),
         plans: vec![format!(
             "agent_driver-{}={}",
-            args.reasoner,
+            args.graph.reasoner,
             plans.display()
         )],
         plan_topic: PLAN_TOPIC.to_string(),
@@ -379,63 +291,6 @@ fn merge_plan_bags(bags: &[PathBuf], out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A child process that is asked to stop with SIGINT, then killed.
-struct Managed {
-    name: String,
-    child: Child,
-}
-
-impl Managed {
-    fn spawn(name: &str, mut cmd: Command, log: &Path) -> Result<Managed> {
-        let file =
-            std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
-        cmd.stdout(file.try_clone()?)
-            .stderr(file)
-            .stdin(Stdio::null());
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("starting {name} ({cmd:?})"))?;
-        Ok(Managed {
-            name: name.to_string(),
-            child,
-        })
-    }
-
-    /// SIGINT, wait up to `grace`, then SIGKILL; returns whether it exited by itself.
-    fn stop(&mut self, grace: Duration) -> bool {
-        if let Ok(Some(_)) = self.child.try_wait() {
-            return true;
-        }
-        // SAFETY: kill(2) on our own child's pid has no memory effects.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, libc::SIGINT);
-        }
-        let deadline = Instant::now() + grace;
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return true;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        eprintln!(
-            "demo: {} did not stop within {grace:?}; killing it",
-            self.name
-        );
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        false
-    }
-}
-
-impl Drop for Managed {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
 /// One graph: launch, recorder, lockstep player; returns the recorded plan bag.
 fn run_worker(
     args: &DemoArgs,
@@ -446,24 +301,14 @@ fn run_worker(
 ) -> Result<PathBuf> {
     std::fs::create_dir_all(&w.dir)?;
     let domain = w.domain_id.to_string();
-    let me = std::env::current_exe().context("locating this program")?;
-
-    let mut launch = Command::new(&me);
-    launch
-        .arg("launch")
-        .arg("--bin-dir")
-        .arg(bin_dir)
-        .arg("--params-dir")
-        .arg(&args.params_dir)
-        .arg("--domain-id")
-        .arg(&domain);
-    launch
-        .arg("-p")
-        .arg(format!("memory_service:store_path:={}", store.display()));
-    for rule in planner_rules(args) {
-        launch.arg("-p").arg(rule);
-    }
-    let mut graph = Managed::spawn("graph", launch, &w.dir.join("graph.log"))?;
+    let mut graph = args.graph.launch(
+        "demo",
+        bin_dir,
+        w.domain_id,
+        &[format!("memory_service:store_path:={}", store.display())],
+        &[],
+        &w.dir.join("graph.log"),
+    )?;
 
     let plans = w.dir.join("plans");
     let mut recorder_cmd = Command::new(bin_dir.join("bag_recorder"));
@@ -473,7 +318,12 @@ fn run_worker(
         .arg("--topics")
         .arg(format!("{PLAN_TOPIC},{TRACE_TOPIC}"))
         .env("ROS_DOMAIN_ID", &domain);
-    let mut recorder = Managed::spawn("bag_recorder", recorder_cmd, &w.dir.join("recorder.log"))?;
+    let mut recorder = Managed::spawn(
+        "demo",
+        "bag_recorder",
+        recorder_cmd,
+        &w.dir.join("recorder.log"),
+    )?;
 
     let mut player = Command::new(bin_dir.join("bag_player"));
     player
@@ -489,27 +339,12 @@ fn run_worker(
         .arg("2.0")
         .arg("--progress-interval")
         .arg("0.2")
-        .env("ROS_DOMAIN_ID", &domain)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    let mut child = player.spawn().context("starting bag_player")?;
-    let log = Arc::new(Mutex::new(
-        std::fs::File::create(w.dir.join("player.log")).context("creating player.log")?,
-    ));
-    let stderr = child.stderr.take().context("player stderr")?;
-    let err_log = log.clone();
-    let err_thread = std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = writeln!(err_log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
-        }
-    });
-    let stdout = child.stdout.take().context("player stdout")?;
+        .env("ROS_DOMAIN_ID", &domain);
     let mut last_done = 0;
     let mut timeouts = 0;
     let mut latency = None;
-    for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-        let _ = writeln!(log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
-        if let Some(done) = parse_keyframe_progress(&line) {
+    let status = run_logged("bag_player", player, &w.dir.join("player.log"), |line| {
+        if let Some(done) = parse_keyframe_progress(line) {
             progress.advance(done.saturating_sub(last_done));
             last_done = done.max(last_done);
         }
@@ -519,9 +354,7 @@ fn run_worker(
         if let Some(at) = line.find("lockstep_latency_ms_median=") {
             latency = Some(line[at..].to_string());
         }
-    }
-    let status = child.wait().context("waiting for bag_player")?;
-    let _ = err_thread.join();
+    })?;
     progress.advance(w.keyframes.saturating_sub(last_done));
     // the last PlanResult has arrived (lockstep), give the recorder a moment to write it
     std::thread::sleep(Duration::from_millis(300));
@@ -547,110 +380,10 @@ fn run_worker(
     Ok(plans)
 }
 
-/// The `-p` rules the demo gives the planner (and the user's own).
-fn planner_rules(args: &DemoArgs) -> Vec<String> {
-    let mut rules = vec![
-        format!("planner:reasoner:={}", args.reasoner),
-        format!("planner:sync.wait_ms:={}", args.keyframe_wait_ms),
-        format!(
-            "planner:services.call_timeout_ms:={}",
-            args.service_timeout_ms
-        ),
-        format!(
-            "planner:services.memory_timeout_ms:={}",
-            args.service_timeout_ms
-        ),
-        format!(
-            "planner:deadlines.tools_ms:={}",
-            4 * args.service_timeout_ms
-        ),
-        format!(
-            "planner:deadlines.memory_ms:={}",
-            2 * args.service_timeout_ms
-        ),
-    ];
-    if let Some(url) = &args.llm_base_url {
-        rules.push(format!("planner:llm.base_url:={url}"));
-    }
-    if let Some(model) = &args.llm_model {
-        rules.push(format!("planner:llm.model:={model}"));
-    }
-    if let Some(var) = &args.llm_api_key_env {
-        rules.push(format!("planner:llm.api_key_env:={var}"));
-    }
-    rules.extend(args.params.iter().cloned());
-    rules
-}
-
 /// `bag_player: keyframe 12/80 ...` -> 12.
 fn parse_keyframe_progress(line: &str) -> Option<usize> {
     let rest = line.strip_prefix("bag_player: keyframe ")?;
     rest.split('/').next()?.trim().parse().ok()
-}
-
-/// A progress bar on stderr shared by the workers.
-#[derive(Clone)]
-struct Progress {
-    done: Arc<AtomicUsize>,
-    total: usize,
-    /// When the first keyframe was done (the rate leaves out the graph's start-up).
-    first: Arc<Mutex<Option<Instant>>>,
-    tty: bool,
-    last_print: Arc<Mutex<Instant>>,
-}
-
-impl Progress {
-    fn new(total: usize) -> Progress {
-        Progress {
-            done: Arc::new(AtomicUsize::new(0)),
-            total,
-            first: Arc::new(Mutex::new(None)),
-            tty: std::io::stderr().is_terminal(),
-            last_print: Arc::new(Mutex::new(Instant::now() - Duration::from_secs(10))),
-        }
-    }
-
-    fn advance(&self, n: usize) {
-        if n == 0 {
-            return;
-        }
-        let done = (self.done.fetch_add(n, Ordering::SeqCst) + n).min(self.total);
-        self.first
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get_or_insert_with(Instant::now);
-        let mut last = self.last_print.lock().unwrap_or_else(|e| e.into_inner());
-        // a terminal gets a live bar; a log gets a line every few seconds
-        let every = if self.tty {
-            Duration::from_millis(100)
-        } else {
-            Duration::from_secs(5)
-        };
-        if last.elapsed() < every && done < self.total {
-            return;
-        }
-        *last = Instant::now();
-        self.print(done);
-    }
-
-    fn print(&self, done: usize) {
-        let width = 30;
-        let filled = (done * width).checked_div(self.total).unwrap_or(width);
-        let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
-        let since = *self.first.lock().unwrap_or_else(|e| e.into_inner());
-        let rate = since.map_or(0.0, |t| {
-            done.saturating_sub(1) as f64 / t.elapsed().as_secs_f64().max(1e-9)
-        });
-        let end = if self.tty { "\r" } else { "\n" };
-        eprint!("[{bar}] {done}/{} keyframes, {rate:.1}/s{end}", self.total);
-    }
-
-    fn finish(&self) {
-        self.print(self.done.load(Ordering::SeqCst).min(self.total));
-        if self.tty {
-            eprintln!();
-        }
-    }
 }
 
 #[cfg(test)]
@@ -679,25 +412,29 @@ mod tests {
             out: "o".into(),
             workers: 1,
             domain_id: 1,
-            reasoner: "openai".into(),
-            llm_base_url: Some("http://127.0.0.1:8080/v1".into()),
-            llm_model: Some("m".into()),
-            llm_api_key_env: None,
-            params: vec!["tool_server:ring_size:=5".into()],
-            bin_dir: None,
-            params_dir: "params".into(),
+            graph: GraphArgs {
+                reasoner: "openai".into(),
+                llm_base_url: Some("http://127.0.0.1:8080/v1".into()),
+                llm_model: Some("m".into()),
+                llm_api_key_env: None,
+                params: vec!["tool_server:ring_size:=5".into()],
+                bin_dir: None,
+                params_dir: "params".into(),
+                keyframe_wait_ms: 700,
+                service_timeout_ms: 900,
+            },
             lockstep_timeout: 1.0,
-            keyframe_wait_ms: 700,
-            service_timeout_ms: 900,
             startup_timeout: 1.0,
             plot: false,
-            memory_store: "m".into(),
-            train_bags: vec!["t".into()],
+            memory: MemoryArgs {
+                memory_store: "m".into(),
+                train_bags: vec!["t".into()],
+            },
             scenes: None,
             keyframes: None,
         };
         assert_eq!(
-            planner_rules(&args),
+            args.graph.planner_rules(&[]),
             vec![
                 "planner:reasoner:=openai",
                 "planner:sync.wait_ms:=700",

@@ -6,7 +6,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod closed_loop;
 mod demo;
+mod graph;
 mod memory_build;
 
 /// agent_driver: an LLM-agent motion planner as a ROS 2 node graph.
@@ -35,6 +37,10 @@ enum Command {
     /// The main job: start the graph, replay a scenario bag in lockstep, record the plans
     /// and print the metric table next to the baselines.
     Demo(demo::DemoArgs),
+    /// Closed-loop driving in highway-env through the Python bridge: the planner graph,
+    /// its ablations and the IDM/MOBIL and constant-velocity baselines, per density, as
+    /// a results table and OUT/summary.json (see docs/closed_loop.md).
+    ClosedLoop(closed_loop::ClosedLoopArgs),
     /// The paper's ablation study in-process: the full system and each stage switched
     /// off, planned over every keyframe of a bag and scored (`--latency PLAN_BAG`: the
     /// per-stage latencies of recorded PlanResults instead).
@@ -73,6 +79,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::ClosedLoop(args) => closed_loop::run(&args),
         Command::Ablate(mut args) => {
             args.commonsense = args.commonsense.or_else(default_commonsense);
             agent_driver_replay::ablate::run(&args).map(|()| ExitCode::SUCCESS)
