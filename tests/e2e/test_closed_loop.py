@@ -1,0 +1,93 @@
+"""Closed loop: `agent_driver closed-loop` drives the whole graph in highway-env through the
+real-rclpy bridge (nodes/highway_env_bridge), on simulated time, in lockstep.
+
+Asserted: every keyframe of every episode got a plan from the graph (no misses), the
+table's summary lines are there and agree with the per-episode records, and the baseline
+(highway-env's IDM + MOBIL ego) runs in the same command. The `openai` reasoner goes
+through the same loop against the scripted OpenAI-compatible server (a TEST FIXTURE over
+real HTTP on 127.0.0.1, see test_openai_replay.py). Counting of collisions and road
+departures on scripted crashes is proven DDS-free in nodes/highway_env_bridge/tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from test_openai_replay import BIN, REPO, server_factory, stage_rule, text, tool_calls  # noqa: F401  (fixture)
+
+BRIDGE = REPO / "nodes" / "highway_env_bridge" / "bin" / "highway_env_bridge"
+SUMMARY = re.compile(r"^(\w+) \((\d+) lanes, density (\d+\.\d)\): success (\d+\.\d) % \((\d+)/(\d+)\)$", re.M)
+
+
+def closed_loop(out: Path, domain_id: int, extra: list[str]) -> subprocess.CompletedProcess:
+    cmd = [str(BIN / "agent_driver"), "closed-loop",
+           "--bin-dir", str(BIN), "--params-dir", str(REPO / "params"),
+           "--python", sys.executable, "--bridge", str(BRIDGE),
+           "--out", str(out), "--domain-id", str(domain_id), *extra]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900, env=dict(os.environ))
+    assert proc.returncode == 0, f"closed-loop failed ({proc.returncode})\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}"
+    return proc
+
+
+def episodes(out: Path, variant: str) -> list[dict]:
+    rows = []
+    for f in sorted((out / variant).rglob("episodes.jsonl")):
+        rows += [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+    return rows
+
+
+def summaries(stdout: str) -> dict:
+    return {m[0]: (int(m[1]), float(m[2]), float(m[3]), int(m[4]), int(m[5])) for m in SUMMARY.findall(stdout)}
+
+
+def test_the_planner_and_the_idm_baseline_drive_two_short_episodes(tmp_path):
+    out = tmp_path / "cl"
+    proc = closed_loop(out, 61, ["--variants", "planner,idm_mobil", "--seeds", "5838,2421", "--steps", "10"])
+    lines = summaries(proc.stdout)
+    assert set(lines) == {"planner", "idm_mobil"}, proc.stdout
+    for variant in ("planner", "idm_mobil"):
+        rows = episodes(out, variant)
+        assert sorted(r["seed"] for r in rows) == [2421, 5838], rows
+        ok = sum(r["outcome"] == "success" for r in rows)
+        lanes, density, pct, k, n = lines[variant]
+        assert (lanes, density, k, n) == (4, 2.0, ok, 2)
+        assert pct == round(100.0 * ok / 2, 1)
+        for r in rows:
+            assert r["outcome"] in ("success", "collision", "off_road"), r
+            # an episode runs to its end unless it crashed or left the road
+            assert (r["outcome"] == "success") == (r["sim_time"] == 10.0), r
+    for r in episodes(out, "planner"):
+        # every keyframe got its plan from the graph, none timed out
+        assert r["keyframes"] == r["plans"] > 0 and r["plan_misses"] == 0, r
+        assert len(r["latency_ms"]) == r["plans"]
+        assert set(r["sources"]) <= {"embedded", "reflected", "llm", "fallback"}, r
+        assert r["lateral_error_max"] is not None and r["speed_error_max"] is not None
+    for r in episodes(out, "idm_mobil"):
+        assert r["plans"] == 0 and r["keyframes"] > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary, "summary.json is empty"
+
+
+def test_the_openai_reasoner_drives_through_the_same_loop(tmp_path, server_factory):
+    # straight ahead at 25 m/s in the paper's text frame (x right, y forward)
+    motion = "[(0.00,12.50),(0.00,25.00),(0.00,37.50),(0.00,50.00),(0.00,62.50),(0.00,75.00)]"
+    reasoning = ("Thoughts:\n - Notable Objects: the leading vehicle\n   Potential Effects: keep the gap\n"
+                 "Driving Plan: MOVE FORWARD WITH A CONSTANT SPEED")
+    server = server_factory({"owned_by": "vllm", "rules": [
+        stage_rule("tools", "Call the perception functions", [tool_calls()], cycle=True),
+        stage_rule("reasoning", "Driving Plan: <BEHAVIOUR> WITH <SPEED>", [text(reasoning)], cycle=True),
+        stage_rule("motion", "Plan a safe 3-second trajectory", [text(motion)], cycle=True),
+    ]})
+    out = tmp_path / "cl"
+    closed_loop(out, 62, ["--variants", "planner", "--seeds", "9650", "--steps", "3",
+                          "--reasoner", "openai", "--llm-base-url", server.base_url, "--llm-model", "scripted",
+                          "-p", "planner:llm.max_retries:=0"])
+    [r] = episodes(out, "planner")
+    assert r["keyframes"] == r["plans"] > 0 and r["plan_misses"] == 0, r
+    # the LLM was asked on every keyframe, over HTTP
+    assert len(server.requests()) >= r["plans"], r
