@@ -19,12 +19,21 @@ use anyhow::{bail, Context, Result};
 use serde_json::{json, Value};
 
 use crate::graph::{
-    check_executables, fresh_dir, in_parallel, run_logged, GraphArgs, Managed, MemoryArgs, Progress,
+    check_executables, fresh_dir, in_parallel, run_logged, GraphArgs, Managed, Progress,
 };
 
 /// Extra `-p` rules every graph variant gets (after the planner's, before the variant's
 /// own and the user's).
-const CLOSED_LOOP_RULES: &[&str] = &[];
+const CLOSED_LOOP_RULES: &[&str] = &[
+    // The tool windows at highway speeds (the defaults are sized for urban nuScenes
+    // scenes): the leading vehicle within one 4 m lane and 2 s at 30 m/s, the front
+    // objects over the three lanes around the ego and a 3 s plan at 30 m/s.
+    "tool_server:leading_half_width:=2.0",
+    "tool_server:leading_length:=60.0",
+    "tool_server:front_half_width:=6.0",
+    "tool_server:front_length:=90.0",
+    "tool_server:surrounding_half_size:=20.0",
+];
 
 /// The prefix of the bridge's per-episode progress lines (`... episode 3/30 seed ...`).
 const PROGRESS_PREFIX: &str = "highway_env_bridge: episode ";
@@ -99,9 +108,12 @@ pub struct ClosedLoopArgs {
     /// The reasoner, its endpoint, the executables and params.
     #[command(flatten)]
     pub graph: GraphArgs,
-    /// The experience store.
-    #[command(flatten)]
-    pub memory: MemoryArgs,
+    /// An experience store to start from (each graph run gets a copy of it with
+    /// `--learn`). Without it every graph run starts from an empty store of its own:
+    /// the highway's experience comes from driving there (`--learn`), not from the urban
+    /// scenes of the training bags.
+    #[arg(long, value_name = "FILE")]
+    pub memory_store: Option<PathBuf>,
 }
 
 /// What drives the ego car.
@@ -532,7 +544,7 @@ struct Ctx<'a> {
     bin_dir: PathBuf,
     python: PathBuf,
     bridge: PathBuf,
-    /// The absolute experience store (graph variants only).
+    /// The absolute experience store to start from (`--memory-store`; graph variants).
     store: Option<PathBuf>,
     progress: Progress,
 }
@@ -576,10 +588,14 @@ pub fn run(args: &ClosedLoopArgs) -> Result<ExitCode> {
         std::env::var_os("AGENT_DRIVER_PYTHON"),
     );
     fresh_dir(&args.out)?;
-    let store = if any_graph {
-        Some(args.memory.ensure("closed-loop")?)
-    } else {
-        None
+    let store = match &args.memory_store {
+        Some(f) if any_graph => {
+            if !f.is_file() {
+                bail!("--memory-store {}: no such file", f.display());
+            }
+            Some(std::path::absolute(f)?)
+        }
+        _ => None,
     };
 
     let mut runs: Vec<Run> = Vec::new();
@@ -815,31 +831,33 @@ fn prepare(
         .domain_id
         .checked_add(worker as u16)
         .context("--domain-id + worker overflows")?;
-    let graph = match (&ctx.store, run.variant.uses_graph()) {
-        (Some(store), true) => {
-            let store = if args.learn {
-                copy_store(store, &dir.join("experience.sqlite"))?
-            } else {
-                store.clone()
-            };
-            let extra: Vec<String> = CLOSED_LOOP_RULES
-                .iter()
-                .chain(run.variant.rules())
-                .map(|r| r.to_string())
-                .collect();
-            Some(args.graph.launch(
-                "closed-loop",
-                &ctx.bin_dir,
-                domain,
-                &[
-                    "use_sim_time:=true".to_string(),
-                    format!("memory_service:store_path:={}", store.display()),
-                ],
-                &extra,
-                &dir.join("graph.log"),
-            )?)
-        }
-        _ => None,
+    let graph = if run.variant.uses_graph() {
+        let own = dir.join("experience.sqlite");
+        let (store, create) = match &ctx.store {
+            Some(store) if args.learn => (copy_store(store, &own)?, false),
+            Some(store) => (store.clone(), false),
+            // a new empty store of this run's own
+            None => (own, true),
+        };
+        let extra: Vec<String> = CLOSED_LOOP_RULES
+            .iter()
+            .chain(run.variant.rules())
+            .map(|r| r.to_string())
+            .collect();
+        Some(args.graph.launch(
+            "closed-loop",
+            &ctx.bin_dir,
+            domain,
+            &[
+                "use_sim_time:=true".to_string(),
+                format!("memory_service:store_path:={}", store.display()),
+                format!("memory_service:create_if_missing:={create}"),
+            ],
+            &extra,
+            &dir.join("graph.log"),
+        )?)
+    } else {
+        None
     };
     Ok((domain, dir, graph))
 }

@@ -449,7 +449,7 @@ fn graph_variants_learn_on_fake_nodes() {
         assert_eq!(args["argv"].as_array().unwrap().last().unwrap(), "--learn");
         let planner = std::fs::read_to_string(wdir.join("planner.args")).unwrap();
         let want_start = format!(
-            "ROS_DOMAIN_ID={domain} --ros-args --params-file {} -p use_sim_time:=true -p memory_service:store_path:={} -p planner:reasoner:=embedded -p planner:sync.wait_ms:=5000 ",
+            "ROS_DOMAIN_ID={domain} --ros-args --params-file {} -p use_sim_time:=true -p memory_service:store_path:={} -p memory_service:create_if_missing:=false -p planner:reasoner:=embedded -p planner:sync.wait_ms:=5000 ",
             std::path::absolute(params.join("planner.yaml")).unwrap().display(),
             copy.display()
         );
@@ -457,12 +457,14 @@ fn graph_variants_learn_on_fake_nodes() {
             planner.starts_with(&want_start),
             "{planner}\nwanted {want_start}"
         );
+        // the highway tool windows, then the variant's rules, then the user's
+        let windows = "-p tool_server:leading_half_width:=2.0 -p tool_server:leading_length:=60.0 -p tool_server:front_half_width:=6.0 -p tool_server:front_length:=90.0 -p tool_server:surrounding_half_size:=20.0";
         let tail = if variant == "no_memory" {
-            "-p planner:deadlines.memory_ms:=10000 -p planner:stages.experience:=false -p planner:stages.commonsense:=false -p planner:memory.top_k:=5\n"
+            format!("-p planner:deadlines.memory_ms:=10000 {windows} -p planner:stages.experience:=false -p planner:stages.commonsense:=false -p planner:memory.top_k:=5\n")
         } else {
-            "-p planner:deadlines.memory_ms:=10000 -p planner:memory.top_k:=5\n"
+            format!("-p planner:deadlines.memory_ms:=10000 {windows} -p planner:memory.top_k:=5\n")
         };
-        assert!(planner.ends_with(tail), "{planner}");
+        assert!(planner.ends_with(&tail), "{planner}");
         assert!(wdir.join("memory_service.args").is_file());
     }
     let baseline = out.join("idm_mobil/density-2.0/worker-0");
