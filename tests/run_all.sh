@@ -100,7 +100,9 @@ step "interop: rclpy, cyclonedds, ament layout (in netns)" interop
 # tests/e2e/test_closed_loop.py runs the rclpy bridge: our interface packages on the paths
 e2e() { need_netns && (. "$repo/tests/env.sh" && "$netns_run" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/e2e); }
 step "e2e: replay bags/val, closed loop in highway-env, through the whole graph (in netns)" e2e
-step "closed loop: bridge units in the real highway-env (no DDS)" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider nodes/highway_env_bridge/tests
+# DDS-free, but the recording tests build our messages: the interface packages on the paths
+bridge_units() { (. "$repo/tests/env.sh" && "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider nodes/highway_env_bridge/tests); }
+step "closed loop: bridge units in the real highway-env (no DDS)" bridge_units
 bag_oracles() { CARGO_TARGET_DIR="$repo/target/rustdds-patched" "$repo/tests/bags/run_tests.sh" -p no:cacheprovider; }
 step "bags: rosbags + mcap-ros2-support oracles" bag_oracles
 step "converter: reference pickles -> bags (rosbags + our reader)" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/converter

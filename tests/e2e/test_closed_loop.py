@@ -91,3 +91,27 @@ def test_the_openai_reasoner_drives_through_the_same_loop(tmp_path, server_facto
     assert r["keyframes"] == r["plans"] > 0 and r["plan_misses"] == 0, r
     # the LLM was asked on every keyframe, over HTTP
     assert len(server.requests()) >= r["plans"], r
+
+
+def test_a_recorded_episode_is_a_bag_pair_that_eval_scores_and_bag_player_replays(tmp_path):
+    out = tmp_path / "cl"
+    closed_loop(out, 63, ["--variants", "planner", "--seeds", "9650", "--steps", "4", "--record"])
+    [ep] = list((out / "planner").rglob("episode-9650"))
+    gif = ep / "episode.gif"
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    keyframes = [json.loads(line) for line in (ep / "keyframes.jsonl").read_text().splitlines()]
+    assert len(keyframes) == 8 and all(k["plan"] is not None for k in keyframes)
+    # our own reader and eval score the pair: ground truth for the keyframes with 3 s of
+    # driven future (8 keyframes - 6), the plans matched to them by stamp
+    ev = subprocess.run([str(BIN / "agent_driver"), "eval", "--scenario", str(ep / "scenario"),
+                         "--json", str(tmp_path / "eval.json"), f"planner={ep / 'plans'}"],
+                        capture_output=True, text=True, timeout=120)
+    assert ev.returncode == 0, ev.stdout + ev.stderr
+    assert re.search(r"^\| planner \| 2 \| 0 \|", ev.stdout, re.M), ev.stdout
+    # and the scenario replays through a fresh graph in lockstep (the demo's path)
+    demo = subprocess.run([str(BIN / "agent_driver"), "demo", "--bin-dir", str(BIN),
+                           "--params-dir", str(REPO / "params"), "--bag", str(ep / "scenario"),
+                           "--out", str(tmp_path / "demo"), "--domain-id", "64"],
+                          cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert demo.returncode == 0, demo.stdout[-3000:] + demo.stderr[-3000:]
+    assert "agent_driver-embedded" in demo.stdout

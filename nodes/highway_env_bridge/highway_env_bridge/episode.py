@@ -91,6 +91,9 @@ class Keyframe:
     perception: Perception
     lane_lateral: float        # ego offset from its lane's centre (m, + left)
     lane_yaw: float            # lane direction relative to the ego (rad)
+    #: The simulator's true state of the other vehicles, (x, y, yaw, length, width) in
+    #: map: ground truth for recorded bags only, never shown to the planner.
+    truth: list = field(default_factory=list)
 
     @property
     def frame_token(self) -> str:
@@ -233,8 +236,10 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
             lateral, lane_yaw, _ = lane_frame(u, ego)
             others = [v for v in u.road.vehicles if v is not ego]
             pose, perception = perceive(ego, others, lanes, ids, grid, noise, rng)
+            truth = [(float(v.position[0]), -float(v.position[1]), heading_to_yaw(v.heading),
+                      float(v.LENGTH), float(v.WIDTH)) for v in others]
             kf = Keyframe(k, t, stamp_ns, scene, pose, float(ego.speed), yaw_rate, accel_now,
-                          perception, lateral, lane_yaw)
+                          perception, lateral, lane_yaw, truth)
             m.keyframes += 1
             reply = None
             if planner is not None:

@@ -91,7 +91,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     variant = a.variant or a.policy
     bridge = None
     if a.policy == "graph":
-        bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout)
+        bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout, keep_answers=a.record)
     results = a.out / "episodes.jsonl"
     failures = 0
     try:
@@ -112,10 +112,18 @@ def main(argv: Optional[list[str]] = None) -> int:
             record["experiences"] = bridge.experiences if (bridge and a.learn) else 0
             if record["outcome"] == "error":
                 failures += 1
-            if frames:
-                write_gif(frames, a.out / f"episode-{seed}.gif")
-            if a.record and kfs:
-                write_keyframe_log(kfs, a.out / f"episode-{seed}.keyframes.jsonl")
+            if a.record:
+                # OUT/episode-<seed>/: the GIF, the keyframe log, the scenario and plan bags
+                ep_dir = a.out / f"episode-{seed}"
+                ep_dir.mkdir(parents=True, exist_ok=True)
+                answers = bridge.take_answers() if bridge is not None else {}
+                if frames:
+                    write_gif(frames, ep_dir / "episode.gif")
+                if kfs:
+                    write_keyframe_log(kfs, ep_dir / "keyframes.jsonl")
+                    from .recording import write_episode_bags
+                    from .perception import GridSpec
+                    write_episode_bags(ep_dir, kfs, answers, GridSpec())
             if a.learn and bridge is not None and kfs is not None and record["outcome"] != "error":
                 bridge.learn(kfs, record)
             with results.open("a") as f:
@@ -160,7 +168,8 @@ def write_keyframe_log(kfs: list, path: Path) -> None:
 class GraphBridge:
     """rclpy node: publishes keyframes, waits for their plans (the ``Planner`` of episode)."""
 
-    def __init__(self, argv: list[str], plan_timeout: float, startup_timeout: float):
+    def __init__(self, argv: list[str], plan_timeout: float, startup_timeout: float,
+                 keep_answers: bool = False):
         from .perception import GridSpec
 
         import rclpy
@@ -197,6 +206,10 @@ class GraphBridge:
         self.node.create_subscription(ReasoningTrace, TRACE_TOPIC, self._on_trace, qos)
         self.add_experience = self.node.create_client(AddExperience, ADD_EXPERIENCE)
         self.plan_timeout = plan_timeout
+        # with --record: every answer (PlanResult, Trajectory) and trace by stamp
+        self.keep_answers = keep_answers
+        self.answers: dict[int, list] = {}
+        self.traces: dict[int, object] = {}
         self.answered_any = False
         self.experiences = 0
         self.grid = GridSpec()
@@ -209,9 +222,21 @@ class GraphBridge:
     def _on_trace(self, msg) -> None:
         from .learning import memory_key
 
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         key = memory_key(msg)
         if key is not None:
-            self.memory_keys[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = key
+            self.memory_keys[stamp] = key
+        if self.keep_answers:
+            self.traces[stamp] = msg
+
+    def take_answers(self) -> dict:
+        """The kept answers since the last call: stamp -> (PlanResult, Trajectory or None,
+        ReasoningTrace or None)."""
+        self._spin_for(0.2)  # the last trace may still be on its way
+        out = {s: (r, t, self.traces.get(s)) for s, (r, t) in self.answers.items()}
+        self.answers.clear()
+        self.traces.clear()
+        return out
 
     def _on_trajectory(self, msg) -> None:
         self.trajectories[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
@@ -284,6 +309,8 @@ class GraphBridge:
             self.executor.spin_once(timeout_sec=0.01)
         result = self.plans.pop(stamp)
         traj = self.trajectories.pop(stamp, None)
+        if self.keep_answers:
+            self.answers[stamp] = (result, traj)
         for old in [s for s in self.plans if s < stamp]:
             del self.plans[old]
         for old in [s for s in self.trajectories if s < stamp]:
