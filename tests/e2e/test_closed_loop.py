@@ -115,3 +115,18 @@ def test_a_recorded_episode_is_a_bag_pair_that_eval_scores_and_bag_player_replay
                           cwd=REPO, capture_output=True, text=True, timeout=600)
     assert demo.returncode == 0, demo.stdout[-3000:] + demo.stderr[-3000:]
     assert "agent_driver-embedded" in demo.stdout
+
+
+def test_learning_adds_each_finished_episode_to_the_runs_own_memory(tmp_path):
+    import sqlite3
+
+    out = tmp_path / "cl"
+    proc = closed_loop(out, 65, ["--variants", "planner", "--seeds", "9650,7294", "--steps", "4", "--learn"])
+    rows = sorted(episodes(out, "planner"), key=lambda r: r["experiences"])
+    assert [r["experiences"] for r in rows] == [0, 1 if rows[0]["outcome"] == "success" else 0], rows
+    [store] = list((out / "planner").rglob("experience.sqlite"))
+    with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as db:
+        (n,) = db.execute("select count(*) from experience").fetchone()
+    # 8 keyframes each, the first 2 with 3 s of driven future, for every successful episode
+    assert n == 2 * sum(r["outcome"] == "success" for r in rows), (n, rows)
+    assert "planner learning: 0-4 exp" in proc.stdout
