@@ -118,3 +118,31 @@ def test_every_frame_gets_a_trajectory_from_a_real_small_llm(llama_url: str, tmp
     assert ours["missing"] == 0
     print(f"llama graph: {frames} frames, {calls} LLM calls, {invalid} invalid outputs, "
           f"sources {sorted({p.source for p in plans})}")
+
+
+def test_a_short_closed_loop_episode_with_a_real_small_llm(llama_url: str, tmp_path: Path) -> None:
+    # 2 decision seconds in highway-env (4 keyframes), lockstep: the simulator waits for
+    # the slow model; most of its answers fall back, and that is counted, not hidden
+    out = tmp_path / "cl"
+    cmd = [
+        str(BIN / "agent_driver"), "closed-loop",
+        "--bin-dir", str(BIN), "--params-dir", str(REPO / "params"),
+        "--python", sys.executable, "--bridge", str(REPO / "nodes/highway_env_bridge/bin/highway_env_bridge"),
+        "--variants", "planner", "--seeds", "9650", "--steps", "2", "--out", str(out), "--domain-id", "91",
+        "--plan-timeout", "400",
+        "--reasoner", "openai", "--llm-base-url", llama_url, "--llm-model", "smollm2",
+        "-p", "planner:llm.max_retries:=0",
+        "-p", "planner:llm.request_timeout_s:=120.0",
+        "-p", "planner:llm.deadline_s:=120.0",
+        "-p", "planner:deadlines.tools_ms:=120000",
+        "-p", "planner:deadlines.reasoning_ms:=120000",
+        "-p", "planner:deadlines.motion_ms:=120000",
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=3000)
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-5000:]}"
+    [f] = list((out / "planner").rglob("episodes.jsonl"))
+    [r] = [json.loads(line) for line in f.read_text().splitlines()]
+    assert r["keyframes"] == r["plans"] > 0 and r["plan_misses"] == 0, r
+    assert re.search(r"^planner \(4 lanes, density 2\.0\): success \d+\.\d % \(\d/1\)$", proc.stdout, re.M), proc.stdout
+    print(f"llama closed loop: {r['keyframes']} keyframes, outcome {r['outcome']}, sources {r['sources']}, "
+          f"{r['fallbacks']} fallbacks")
