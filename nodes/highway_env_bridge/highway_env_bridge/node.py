@@ -117,15 +117,21 @@ def main(argv: Optional[list[str]] = None) -> int:
                 ep_dir = a.out / f"episode-{seed}"
                 ep_dir.mkdir(parents=True, exist_ok=True)
                 answers = bridge.take_answers() if bridge is not None else {}
-                if frames:
-                    write_gif(frames, ep_dir / "episode.gif")
-                if kfs:
-                    write_keyframe_log(kfs, ep_dir / "keyframes.jsonl")
-                    from .recording import write_episode_bags
-                    from .perception import GridSpec
-                    write_episode_bags(ep_dir, kfs, answers, GridSpec())
-            if a.learn and bridge is not None and kfs is not None and record["outcome"] != "error":
-                bridge.learn(kfs, record)
+                try:
+                    if frames:
+                        write_gif(frames, ep_dir / "episode.gif")
+                    if kfs:
+                        write_keyframe_log(kfs, ep_dir / "keyframes.jsonl")
+                        from .recording import write_episode_bags
+                        from .perception import GridSpec
+                        write_episode_bags(ep_dir, kfs, answers, GridSpec())
+                except Exception as e:  # noqa: BLE001 — a failed recording loses only itself
+                    print(f"highway_env_bridge: recording seed {seed} failed: {type(e).__name__}: {e}",
+                          file=sys.stderr, flush=True)
+            if bridge is not None:
+                if a.learn and kfs is not None and record["outcome"] != "error":
+                    bridge.learn(kfs, record)
+                bridge.memory_keys.clear()
             with results.open("a") as f:
                 f.write(json.dumps(record) + "\n")
             print(f"highway_env_bridge: episode {i + 1}/{len(seeds)} seed {seed} {record['outcome']} "
@@ -359,7 +365,8 @@ class GraphBridge:
             r = future.result() if future.done() else None
             if r is not None and r.ok:
                 added += 1
-        self.experiences += 1
+        if added:  # an episode of experience only when something was stored
+            self.experiences += 1
         print(f"highway_env_bridge: learnt {added} keyframes of seed {record['seed']}",
               file=sys.stderr, flush=True)
 
