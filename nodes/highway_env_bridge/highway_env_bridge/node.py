@@ -14,7 +14,7 @@ import argparse
 import array
 import json
 import math
-import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -92,6 +92,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     bridge = None
     if a.policy == "graph":
         bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout, keep_answers=a.record)
+    signal.signal(signal.SIGALRM, _on_alarm)
     results = a.out / "episodes.jsonl"
     failures = 0
     try:
@@ -101,6 +102,9 @@ def main(argv: Optional[list[str]] = None) -> int:
             planner = bridge if bridge is not None else (
                 ep.ConstantVelocityPlanner() if a.policy == "constant_velocity" else None)
             on_step = bridge.publish_clock if bridge is not None else None
+            # a watchdog: every wait inside is bounded, but should anything hang anyway the
+            # episode ends as an error instead of the run never ending
+            signal.alarm(int(episode_budget_s(a)))
             try:
                 record = ep.run_episode(setting, seed, i, a.policy, planner, noise=noise,
                                         on_step=on_step, frames=frames, keyframes_out=kfs)
@@ -108,6 +112,8 @@ def main(argv: Optional[list[str]] = None) -> int:
                 record = {"seed": seed, "policy": a.policy, "lanes": a.lanes,
                           "density": a.density, "steps": a.steps, "outcome": "error",
                           "error": f"{type(e).__name__}: {e}"}
+            finally:
+                signal.alarm(0)
             record["variant"] = variant
             record["experiences"] = bridge.experiences if (bridge and a.learn) else 0
             if record["outcome"] == "error":
@@ -141,6 +147,20 @@ def main(argv: Optional[list[str]] = None) -> int:
         if bridge is not None:
             bridge.close()
     return 1 if failures else 0
+
+
+class EpisodeTimeout(Exception):
+    """An episode ran past its watchdog budget."""
+
+
+def _on_alarm(signum, frame):
+    raise EpisodeTimeout("the episode ran past its watchdog budget")
+
+
+def episode_budget_s(a: argparse.Namespace) -> float:
+    """Generous wall-clock budget of one episode: every keyframe's plan timeout, one second
+    of simulation per keyframe, and a minute."""
+    return 2 * a.steps * (a.plan_timeout + 1.0) + 60.0
 
 
 def write_gif(frames: list, path: Path) -> None:
