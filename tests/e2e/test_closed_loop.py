@@ -130,3 +130,43 @@ def test_learning_adds_each_finished_episode_to_the_runs_own_memory(tmp_path):
     # 8 keyframes each, the first 2 with 3 s of driven future, for every successful episode
     assert n == 2 * sum(r["outcome"] == "success" for r in rows), (n, rows)
     assert "planner learning: 0-4 exp" in proc.stdout
+
+
+def test_a_planner_killed_mid_episode_costs_counted_misses_not_the_run(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "cl"
+    cmd = [str(BIN / "agent_driver"), "closed-loop", "--bin-dir", str(BIN), "--params-dir", str(REPO / "params"),
+           "--python", sys.executable, "--bridge", str(BRIDGE), "--out", str(out), "--domain-id", "66",
+           "--variants", "planner", "--seeds", "9650", "--steps", "15", "--plan-timeout", "5"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    planner = str(BIN / "planner")
+    try:
+        # once the episode is under way (plans are coming back), SIGKILL the planner
+        log = out / "planner" / "density-2.0" / "worker-0" / "bridge.log"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if log.exists() and (out / "planner" / "density-2.0" / "worker-0" / "graph.log").exists():
+                pids = subprocess.run(["pgrep", "-f", f"^{planner} "], capture_output=True, text=True).stdout.split()
+                if pids and "planner ready" in (out / "planner" / "density-2.0" / "worker-0" / "graph.log").read_text():
+                    time.sleep(3.0)
+                    for pid in pids:
+                        os.kill(int(pid), signal.SIGKILL)
+                    break
+            time.sleep(0.2)
+        else:
+            raise AssertionError("the planner never came up")
+        output, _ = proc.communicate(timeout=600)
+    finally:
+        proc.kill()
+    [r] = episodes(out, "planner")
+    # the supervisor restarted the planner; every keyframe got a plan or is a counted miss
+    graph_log = (out / "planner" / "density-2.0" / "worker-0" / "graph.log").read_text()
+    assert "restart" in graph_log.lower(), graph_log[-3000:]
+    assert r["outcome"] in ("success", "collision", "off_road", "error"), r
+    if r["outcome"] != "error":
+        assert r["plans"] + r["plan_misses"] == r["keyframes"] and r["plans"] > 0, r
+        assert r["plans"] > r["plan_misses"], r  # it planned again after the restart
+    print(f"planner killed: {r['outcome']}, {r['plans']} plans, {r['plan_misses']} misses; "
+          f"closed-loop exit {proc.returncode}")

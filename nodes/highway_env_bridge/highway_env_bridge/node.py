@@ -55,6 +55,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--out", type=Path, help="directory for episodes.jsonl (and recordings)")
     p.add_argument("--plan-timeout", type=float, default=10.0)
     p.add_argument("--startup-timeout", type=float, default=60.0)
+    p.add_argument("--max-misses", type=int, default=6,
+                   help="keyframes in a row without a plan that end the episode as an error "
+                        "(the graph is not answering)")
     p.add_argument("--record", action="store_true", help="an animated GIF per episode")
     p.add_argument("--learn", action="store_true",
                    help="add each finished episode's keyframes to the experience memory")
@@ -91,7 +94,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     variant = a.variant or a.policy
     bridge = None
     if a.policy == "graph":
-        bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout, keep_answers=a.record)
+        bridge = GraphBridge(argv, a.plan_timeout, a.startup_timeout, keep_answers=a.record,
+                             max_misses=a.max_misses)
     signal.signal(signal.SIGALRM, _on_alarm)
     results = a.out / "episodes.jsonl"
     failures = 0
@@ -149,6 +153,31 @@ def main(argv: Optional[list[str]] = None) -> int:
     return 1 if failures else 0
 
 
+class GraphNotAnswering(Exception):
+    """The graph answered none of the last few keyframes."""
+
+
+class MissesInARow:
+    """Counts keyframes in a row without a plan; past the limit the episode ends as an
+    error (a car tracking a plan seconds old is not driving, and a dead graph must not
+    keep a run waiting a plan timeout per keyframe)."""
+
+    def __init__(self, limit: int):
+        self.limit = max(1, int(limit))
+        self.count = 0
+
+    def miss(self) -> None:
+        """One more miss; raises GraphNotAnswering at the limit."""
+        self.count += 1
+        if self.count >= self.limit:
+            n, self.count = self.count, 0
+            raise GraphNotAnswering(f"the graph answered none of the last {n} keyframes")
+
+    def answer(self) -> None:
+        """A plan came: the count starts again."""
+        self.count = 0
+
+
 class EpisodeTimeout(Exception):
     """An episode ran past its watchdog budget."""
 
@@ -195,7 +224,7 @@ class GraphBridge:
     """rclpy node: publishes keyframes, waits for their plans (the ``Planner`` of episode)."""
 
     def __init__(self, argv: list[str], plan_timeout: float, startup_timeout: float,
-                 keep_answers: bool = False):
+                 keep_answers: bool = False, max_misses: int = 6):
         from .perception import GridSpec
 
         import rclpy
@@ -232,6 +261,7 @@ class GraphBridge:
         self.node.create_subscription(ReasoningTrace, TRACE_TOPIC, self._on_trace, qos)
         self.add_experience = self.node.create_client(AddExperience, ADD_EXPERIENCE)
         self.plan_timeout = plan_timeout
+        self.misses = MissesInARow(max_misses)
         # with --record: every answer (PlanResult, Trajectory) and trace by stamp
         self.keep_answers = keep_answers
         self.answers: dict[int, list] = {}
@@ -322,6 +352,7 @@ class GraphBridge:
             if now >= deadline:
                 print(f"highway_env_bridge: no plan for {kf.frame_token} within "
                       f"{self.plan_timeout:.1f} s (a miss)", file=sys.stderr, flush=True)
+                self.misses.miss()
                 return None
             if not self.answered_any and now - last_send >= FIRST_RESEND_S:
                 self._publish(msgs)
@@ -329,6 +360,7 @@ class GraphBridge:
             self.executor.spin_once(timeout_sec=0.01)
         latency_ms = (time.monotonic() - sent) * 1000.0
         self.answered_any = True
+        self.misses.answer()
         # the trajectory of the same stamp is published next to the PlanResult
         grace = time.monotonic() + 0.2
         while stamp not in self.trajectories and time.monotonic() < grace:

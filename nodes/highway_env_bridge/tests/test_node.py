@@ -34,3 +34,16 @@ def test_the_usage_error_needs_no_third_party_package(tmp_path):
     # -S -I: no site-packages at all, so numpy / rclpy / highway-env cannot be imported
     r = subprocess.run([sys.executable, "-S", "-I", str(exe)], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "--seeds and --out are required" in r.stderr
+
+
+def test_misses_in_a_row_end_the_episode_past_the_limit():
+    import pytest
+
+    m = node.MissesInARow(3)
+    m.miss()
+    m.miss()
+    m.answer()  # an answer starts the count again
+    m.miss()
+    m.miss()
+    with pytest.raises(node.GraphNotAnswering, match="none of the last 3 keyframes"):
+        m.miss()
