@@ -86,9 +86,34 @@ step "interfaces: Debian rosidl + colcon (Humble-era)" debian_check
 # the malformed copies are rebuilt in the workspace of the check above
 step "interfaces: malformed definitions fail" "$repo/tests/check_interfaces_debian.sh" --self-test --no-install --reuse "$debian_ws"
 step "golden CDR + schema vs rosbags" "$repo/.venv/bin/python" -m pytest -q -p no:cacheprovider tests/golden
-# DDS tests (runtime; memory_service SIGKILL durability) are #[ignore]d so a plain
-# `cargo test` never starts DDS
-dds_tests() { need_netns && "$netns_run" "$cargo_p" test -p agent_driver_runtime -p agent_driver_memory_service -p agent_driver_launcher -p agent_driver_bag_player -p agent_driver_bag_recorder -p agent_driver_planner -q -- --ignored; }
+# DDS tests are #[ignore = "starts DDS ..."] so a plain `cargo test` never starts DDS.
+# The crates that have them are found, not listed by hand, and an #[ignore] with any
+# other reason fails the step unless a step of its own runs it (the llama.cpp peer's),
+# so a new ignored test cannot silently never run.
+dds_crates() {
+  local f dir others
+  others=$(grep -rnE --include='*.rs' '^[[:space:]]*#\[ignore' "$repo/nodes" "$repo/msgs" \
+    | grep -vE '#\[ignore = "starts DDS' \
+    | grep -v "^$repo/nodes/llm/tests/llama_peer.rs:" || true)
+  if [ -n "$others" ]; then
+    echo "ignored tests that no step runs (reason not \"starts DDS ...\"): $others" >&2
+    return 1
+  fi
+  for f in $(grep -rlE --include='*.rs' '^[[:space:]]*#\[ignore = "starts DDS' "$repo/nodes" "$repo/msgs" | sort); do
+    dir=${f#"$repo"/}
+    dir=${dir%%/src/*}
+    dir=${dir%%/tests/*}
+    sed -n 's/^name = "\(.*\)"$/\1/p' "$repo/$dir/Cargo.toml" | head -n 1
+  done | sort -u
+}
+dds_tests() {
+  need_netns || return 1
+  local crates args=()
+  crates=$(dds_crates) || return 1
+  for c in $crates; do args+=(-p "$c"); done
+  echo "DDS tests of: $crates" | tr '\n' ' '; echo
+  "$netns_run" "$cargo_p" test "${args[@]}" -q -- --ignored
+}
 step "cargo test (DDS, in netns)" dds_tests
 interop() {
   need_netns || return 1
