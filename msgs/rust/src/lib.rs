@@ -26,6 +26,7 @@ use serde::{de::DeserializeOwned, Serialize};
 
 pub mod dynamic;
 pub mod sample;
+pub mod time;
 
 include!(concat!(env!("OUT_DIR"), "/generated.rs"));
 

@@ -11,7 +11,7 @@ use agent_driver_interfaces::autoware_perception_msgs::msg::{
 };
 use agent_driver_interfaces::geometry_msgs::msg::{Point, Vector3};
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
-use agent_driver_runtime::node::nanos_from_time;
+use agent_driver_interfaces::time::nanos_from_time;
 use agent_driver_tools::convert::yaw_of;
 use agent_driver_tools::textframe::normalise_angle;
 

@@ -38,7 +38,7 @@ const NS: f64 = 1e9;
 
 /// Stamp as signed ns since the epoch.
 pub fn stamp_ns(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
+    agent_driver_interfaces::time::nanos_from_time(t)
 }
 
 /// One odometry message, reduced to what the baselines use.

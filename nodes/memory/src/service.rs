@@ -68,16 +68,12 @@ pub struct Memory {
 
 /// Converts `builtin_interfaces/Time` to ns since the epoch.
 pub fn time_to_nanos(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
+    agent_driver_interfaces::time::nanos_from_time(t)
 }
 
 /// Converts ns since the epoch to `builtin_interfaces/Time` (saturating at i32 seconds).
 pub fn nanos_to_time(ns: i64) -> Time {
-    let sec = ns.div_euclid(1_000_000_000);
-    Time {
-        sec: sec.clamp(i64::from(i32::MIN), i64::from(i32::MAX)) as i32,
-        nanosec: ns.rem_euclid(1_000_000_000) as u32,
-    }
+    agent_driver_interfaces::time::time_from_nanos(ns)
 }
 
 fn experience(c: &Candidate) -> Experience {

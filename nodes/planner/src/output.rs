@@ -9,6 +9,7 @@ use agent_driver_interfaces::builtin_interfaces::msg::{Duration as RosDuration, 
 use agent_driver_interfaces::geometry_msgs::msg::{Point, Pose, PoseStamped, Quaternion};
 use agent_driver_interfaces::nav_msgs::msg::Path;
 use agent_driver_interfaces::std_msgs::msg::Header;
+use agent_driver_interfaces::time::add_secs;
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::TextFrame;
 
@@ -36,14 +37,6 @@ fn yaw_quaternion(yaw: f64) -> Quaternion {
         y: 0.0,
         z: (yaw / 2.0).sin(),
         w: (yaw / 2.0).cos(),
-    }
-}
-
-fn add_secs(t: &Time, secs: f64) -> Time {
-    let ns = i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec) + (secs * 1e9).round() as i64;
-    Time {
-        sec: ns.div_euclid(1_000_000_000) as i32,
-        nanosec: ns.rem_euclid(1_000_000_000) as u32,
     }
 }
 

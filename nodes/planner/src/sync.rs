@@ -79,7 +79,7 @@ const ACCELERATION_SLOT: usize = 6;
 
 /// Stamp in ns.
 pub fn stamp_ns(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
+    agent_driver_interfaces::time::nanos_from_time(t)
 }
 
 #[derive(Debug, Default)]
@@ -256,10 +256,7 @@ impl Assembler {
             p.map.as_ref(),
         );
         Keyframe {
-            stamp: Time {
-                sec: key.div_euclid(1_000_000_000) as i32,
-                nanosec: key.rem_euclid(1_000_000_000) as u32,
-            },
+            stamp: agent_driver_interfaces::time::time_from_nanos(key),
             stamp_ns: key,
             odometry: p.odometry,
             goal: p.goal.map(|g| g.command),

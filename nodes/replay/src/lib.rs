@@ -26,6 +26,7 @@ use agent_driver_interfaces::autoware_perception_msgs::msg::{DetectedObjects, Pr
 use agent_driver_interfaces::builtin_interfaces::msg::Time;
 use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
 use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path as PathMsg};
+use agent_driver_interfaces::time::nanos_from_time as stamp_ns;
 use agent_driver_memory::{ExperienceRecord, Waypoint};
 use agent_driver_planner::chain::describe_keyframe;
 use agent_driver_planner::embedded::EmbeddedParams;
@@ -104,10 +105,6 @@ fn decode<T: agent_driver_interfaces::RosMessage>(m: &BagMessage, skips: &mut Sk
             None
         }
     }
-}
-
-fn stamp_ns(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
 }
 
 /// Reads every keyframe of `bag`. A damaged bag gives what could be read (and

@@ -678,20 +678,8 @@ pub(crate) fn system_nanos() -> i64 {
         .unwrap_or(0)
 }
 
-/// Converts nanoseconds since the epoch to `builtin_interfaces/Time` (saturating).
-pub fn time_from_nanos(nanos: i64) -> Time {
-    let sec = nanos.div_euclid(1_000_000_000);
-    let nanosec = nanos.rem_euclid(1_000_000_000) as u32;
-    Time {
-        sec: sec.clamp(i32::MIN.into(), i32::MAX.into()) as i32,
-        nanosec,
-    }
-}
-
-/// Converts `builtin_interfaces/Time` to nanoseconds since the epoch.
-pub fn nanos_from_time(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
-}
+/// The stamp conversions, re-exported where the nodes have always found them.
+pub use agent_driver_interfaces::time::{nanos_from_time, time_from_nanos};
 
 /// A typed publisher.
 pub struct RosPublisher<T: RosMessage> {

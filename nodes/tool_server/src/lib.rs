@@ -17,7 +17,7 @@ use agent_driver_tools::{Frame, Module, ToolRegistry};
 
 /// Nanoseconds of a stamp, the ring's key.
 pub fn stamp_key(t: &Time) -> i64 {
-    i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)
+    agent_driver_interfaces::time::nanos_from_time(t)
 }
 
 /// A stamp as the texts show it: `sec.nanosec` with 9 digits.
