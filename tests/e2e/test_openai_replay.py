@@ -316,7 +316,15 @@ def descendants(pid: int) -> dict[int, str]:
 
 
 def test_a_killed_tool_server_is_replaced_in_process_until_it_is_back(server_factory, tmp_path: Path) -> None:
-    server = server_factory(good_script())
+    # Each motion reply takes 250 ms, so the ~40 keyframes after the kill last ~10 s:
+    # time for the supervisor's restart (0.5 s), the new tool server's discovery and the
+    # planner's retry (services.retry_after_ms, 2 s). Without it a quiet machine replays
+    # them in about a second and the tool server cannot be back before the end.
+    script = good_script()
+    for rule in script["rules"]:
+        if rule["name"] == "motion":
+            rule["replies"] = [text(MOTION, delay_ms=250)]
+    server = server_factory(script)
     out = tmp_path / "kill"
     proc = subprocess.Popen(
         demo_cmd(out, server, 83, scenes=3, extra=[]),
