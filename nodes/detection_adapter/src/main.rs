@@ -9,7 +9,7 @@ use agent_driver_interfaces::autoware_perception_msgs::msg::DetectedObjects;
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
 use agent_driver_runtime::diagnostics::{Diagnostics, Level};
 use agent_driver_runtime::node::nanos_from_time as stamp_ns;
-use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{qos, ParamSchema, ParamSpec, RosNode};
 use anyhow::Context as _;
 
 /// Sleeps until `deadline`, or forever when there is none.
@@ -22,10 +22,7 @@ async fn sleep_until(deadline: Option<Instant>) {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("detection_adapter")
-        .args(ros_args)
         .schema(
             ParamSchema::new()
                 .param(ParamSpec::new(

@@ -12,7 +12,7 @@ use agent_driver_interfaces::std_msgs::msg::String as StringMsg;
 use agent_driver_interfaces::std_srvs::srv::{SetBool, Trigger, TriggerRequest};
 use agent_driver_interfaces::RosMessage;
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
-use agent_driver_runtime::{logging, qos, RosArgs, RosNode};
+use agent_driver_runtime::{qos, RosNode};
 use anyhow::Context as _;
 
 /// Republishes every message of `topic` on `topic + "_echo"` and reports it on stdout.
@@ -79,10 +79,7 @@ async fn call_trigger(node: RosNode, service: String, count: i64) {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("graph_probe")
-        .args(ros_args)
         .schema(schema())
         .build()
         .context("cannot start graph_probe")?;

@@ -5,15 +5,12 @@ use agent_driver_interfaces::agent_driver_msgs::msg::BevMap;
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldMap;
 use agent_driver_map_adapter::normalise;
 use agent_driver_runtime::relay::run_normaliser;
-use agent_driver_runtime::{logging, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{ParamSchema, ParamSpec, RosNode};
 use anyhow::Context as _;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("map_adapter")
-        .args(ros_args)
         .schema(
             ParamSchema::new()
                 .param(

@@ -19,9 +19,7 @@ use agent_driver_memory::{
     Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions, SearchConfig, SearchWeights,
     DEFAULT_HISTORY_DIM,
 };
-use agent_driver_runtime::{
-    llm_params, logging, ParamSchema, ParamSpec, PathBase, RosArgs, RosNode,
-};
+use agent_driver_runtime::{llm_params, ParamSchema, ParamSpec, PathBase, RosNode};
 use anyhow::{bail, Context as _};
 
 /// The query service.
@@ -183,10 +181,7 @@ fn build_memory(node: &RosNode) -> anyhow::Result<Memory> {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("memory_service")
-        .args(ros_args)
         .schema(schema())
         .build()
         .context("cannot start memory_service")?;

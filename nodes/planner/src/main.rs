@@ -32,7 +32,7 @@ use agent_driver_planner::output;
 use agent_driver_planner::reflect::ReflectionParams;
 use agent_driver_planner::sync::{stamp_ns, Assembler, Keyframe, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
-use agent_driver_runtime::{llm_params, logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{llm_params, qos, ParamSchema, ParamSpec, RosNode};
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
@@ -268,10 +268,7 @@ fn spawn_sub<T: RosMessage + Send + 'static>(
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("planner")
-        .args(ros_args)
         .schema(schema())
         .build()
         .context("cannot start planner")?;

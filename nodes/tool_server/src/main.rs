@@ -11,7 +11,7 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{
     CallTool, CallToolRequest, CallToolResponse, ListTools,
 };
 use agent_driver_interfaces::RosMessage;
-use agent_driver_runtime::{logging, qos, ParamSchema, ParamSpec, RosArgs, RosNode};
+use agent_driver_runtime::{qos, ParamSchema, ParamSpec, RosNode};
 use agent_driver_tool_server::{
     handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing, Lookup,
 };
@@ -122,10 +122,7 @@ fn fixed_mmap_threshold() {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     fixed_mmap_threshold();
-    let (ros_args, _own) = RosArgs::from_env().context("bad command line")?;
-    logging::try_init(&ros_args);
     let node = RosNode::builder("tool_server")
-        .args(ros_args)
         .schema(
             ParamSchema::new()
                 .param(ParamSpec::new("text_frame", "paper").one_of(&["paper", "rep103"]))
