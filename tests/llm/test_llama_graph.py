@@ -29,6 +29,15 @@ from rosbags.highlevel import AnyReader
 REPO = Path(__file__).resolve().parents[2]
 BIN = Path(os.environ.get("AGENT_DRIVER_BIN_DIR", REPO / "target" / "rustdds-patched" / "debug"))
 BAG = REPO / "bags" / "val"
+# a 135M model on two cores takes seconds to a minute a call: no retries, long deadlines
+SLOW_LLM_RULES = [
+    "-p", "planner:llm.max_retries:=0",
+    "-p", "planner:llm.request_timeout_s:=120.0",
+    "-p", "planner:llm.deadline_s:=120.0",
+    "-p", "planner:deadlines.tools_ms:=120000",
+    "-p", "planner:deadlines.reasoning_ms:=120000",
+    "-p", "planner:deadlines.motion_ms:=120000",
+]
 
 
 @pytest.fixture(scope="module")
@@ -74,12 +83,7 @@ def test_every_frame_gets_a_trajectory_from_a_real_small_llm(llama_url: str, tmp
         "--bag", str(BAG), "--scenes", "1", "--keyframes", "3", "--out", str(out), "--domain-id", "90",
         "--lockstep-timeout", "400",
         "--reasoner", "openai", "--llm-base-url", llama_url, "--llm-model", "smollm2",
-        "-p", "planner:llm.max_retries:=0",
-        "-p", "planner:llm.request_timeout_s:=120.0",
-        "-p", "planner:llm.deadline_s:=120.0",
-        "-p", "planner:deadlines.tools_ms:=120000",
-        "-p", "planner:deadlines.reasoning_ms:=120000",
-        "-p", "planner:deadlines.motion_ms:=120000",
+        *SLOW_LLM_RULES,
     ]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=3000)
     assert proc.returncode == 0, f"stdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-5000:]}"
@@ -131,12 +135,7 @@ def test_a_short_closed_loop_episode_with_a_real_small_llm(llama_url: str, tmp_p
         "--variants", "planner", "--seeds", "9650", "--steps", "2", "--out", str(out), "--domain-id", "91",
         "--plan-timeout", "400",
         "--reasoner", "openai", "--llm-base-url", llama_url, "--llm-model", "smollm2",
-        "-p", "planner:llm.max_retries:=0",
-        "-p", "planner:llm.request_timeout_s:=120.0",
-        "-p", "planner:llm.deadline_s:=120.0",
-        "-p", "planner:deadlines.tools_ms:=120000",
-        "-p", "planner:deadlines.reasoning_ms:=120000",
-        "-p", "planner:deadlines.motion_ms:=120000",
+        *SLOW_LLM_RULES,
     ]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=3000)
     assert proc.returncode == 0, f"stdout:\n{proc.stdout[-3000:]}\nstderr:\n{proc.stderr[-5000:]}"

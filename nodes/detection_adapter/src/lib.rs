@@ -152,11 +152,6 @@ impl PoseGate {
         }
     }
 
-    /// The poses seen so far.
-    pub fn history(&self) -> &PoseHistory {
-        &self.history
-    }
-
     /// Records an odometry pose; returns the waiting messages it completes, oldest first.
     pub fn on_pose(&mut self, stamp_ns: i64, pose: EgoPose) -> Vec<Released> {
         self.history.insert(stamp_ns, pose);

@@ -9,5 +9,6 @@ logic: it tracks, it never brakes for obstacles.
 
 Modules: ``frames`` (highway-env <-> REP 103), ``perception`` (what a perception stack
 would output, in plain arrays), ``control`` (the tracker), ``episode`` (the loop and its
-metrics, DDS-free), ``node`` (rclpy: messages, lockstep, the command line), ``plot``.
+metrics, DDS-free), ``messages`` (the ROS messages of a keyframe), ``node`` (rclpy:
+lockstep, the command line), ``recording``, ``learning``, ``plot``.
 """

@@ -224,6 +224,8 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
     prev_pos = np.array(ego.position, dtype=float)
     yaw_rate, accel_now = 0.0, 0.0
     _, _, lane_index = lane_frame(u, ego)
+    # the graph reads perception, and so do recording and learning; the baselines do not
+    wants_perception = policy == "graph" or frames is not None or keyframes_out is not None
     step = 0
     total_steps = setting.steps * setting.sim_hz
     started = time.monotonic()
@@ -235,7 +237,10 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
             stamp_ns = base_ns + int(round(t * 1e9))
             lateral, lane_yaw, _ = lane_frame(u, ego)
             others = [v for v in u.road.vehicles if v is not ego]
-            pose, perception = perceive(ego, others, lanes, ids, grid, noise, rng)
+            if wants_perception:
+                pose, perception = perceive(ego, others, lanes, ids, grid, noise, rng)
+            else:  # nobody reads it: the baselines drive without perception
+                pose, perception = Pose2D.of_vehicle(ego), Perception()
             truth = [(float(v.position[0]), -float(v.position[1]), heading_to_yaw(v.heading),
                       float(v.LENGTH), float(v.WIDTH)) for v in others]
             kf = Keyframe(k, t, stamp_ns, scene, pose, float(ego.speed), yaw_rate, accel_now,

@@ -52,8 +52,9 @@ def experiences_of(kfs: list, record: dict, keys: dict) -> Iterable:
     """AddExperience requests for every keyframe with a memory key and a full driven
     future. ``kfs``: (Keyframe, Reply | None) pairs in order; ``keys``: memory keys by stamp."""
     from agent_driver_msgs.srv import AddExperience
-    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point
+
+    from .messages import stamp
 
     for k, (kf, reply) in enumerate(kfs):
         key = keys.get(kf.stamp_ns)
@@ -68,6 +69,5 @@ def experiences_of(kfs: list, record: dict, keys: dict) -> Iterable:
         req.driving_plan = reply.driving_plan if reply is not None else ""
         req.trajectory = [Point(x=float(x), y=float(y), z=0.0) for x, y in driven]
         req.source_bag = f"highway-env:{record.get('variant', '')}:{kf.scene_token}"
-        sec, nanosec = divmod(kf.stamp_ns, 1_000_000_000)
-        req.source_stamp = Time(sec=sec, nanosec=nanosec)
+        req.source_stamp = stamp(kf.stamp_ns)
         yield req

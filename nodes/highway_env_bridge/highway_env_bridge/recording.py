@@ -61,29 +61,29 @@ def ground_truth(kfs: list, k: int, grid):
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path as PathMsg
 
-    from .node import _grid_msg, _header, _pose
+    from .messages import grid_msg, header, pose
 
     if k + GT_STEPS >= len(kfs):
         return None
     kf = kfs[k][0]
     origin, s = kf.ego, kf.stamp_ns
-    future = PathMsg(header=_header(s, "base_link"))
+    future = PathMsg(header=header(s, "base_link"))
     vehicles, empty = [], []
     for j in range(1, GT_STEPS + 1):
         later = kfs[k + j][0]
         x, y = origin.to_local(later.ego.x, later.ego.y)
         t = s + int(round(j * GT_DT * 1e9))
-        future.poses.append(PoseStamped(header=_header(t, "base_link"),
-                                        pose=_pose(x, y, origin.local_yaw(later.ego.yaw))))
+        future.poses.append(PoseStamped(header=header(t, "base_link"),
+                                        pose=pose(x, y, origin.local_yaw(later.ego.yaw))))
         boxes = []
         for vx, vy, vyaw, length, width in later.truth:
             bx, by = origin.to_local(vx, vy)
             boxes.append((box_corners(bx, by, origin.local_yaw(vyaw), length, width), 100))
-        vehicles.append(_grid_msg(grid, s, rasterise_boxes(grid, boxes)))
-        empty.append(_grid_msg(grid, s, rasterise_boxes(grid, [])))
+        vehicles.append(grid_msg(grid, s, rasterise_boxes(grid, boxes)))
+        empty.append(grid_msg(grid, s, rasterise_boxes(grid, [])))
     times = [j * GT_DT for j in range(1, GT_STEPS + 1)]
-    veh = OccupancyForecast(header=_header(s, "base_link"), frame_times=times, frames=vehicles)
-    ped = OccupancyForecast(header=_header(s, "base_link"), frame_times=times, frames=empty)
+    veh = OccupancyForecast(header=header(s, "base_link"), frame_times=times, frames=vehicles)
+    ped = OccupancyForecast(header=header(s, "base_link"), frame_times=times, frames=empty)
     return future, veh, ped
 
 
@@ -94,7 +94,7 @@ def write_episode_bags(directory: Path, kfs: list, answers: dict, grid) -> None:
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from .node import keyframe_messages
+    from .messages import keyframe_messages
 
     store = typestore()
     directory.mkdir(parents=True, exist_ok=True)
