@@ -12,10 +12,11 @@ use agent_driver_memory::ExperienceKey;
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::{num, TextFrame};
 use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use serde_json::Value;
 
 use crate::access::{poll_ready, AccessError, LocalTools, MemoryAccess, ToolAccess, ToolReply};
+pub use crate::config::{ChainConfig, StageDeadlines, StageSwitches};
 use crate::ego::EgoState;
 use crate::embedded::{
     attach_predictions, blend, cot_text, detection_call, kinematic_plan, motion_plan,
@@ -23,8 +24,7 @@ use crate::embedded::{
 };
 use crate::finetune::{experience_text, motion_user_message};
 use crate::motion::{
-    check_plausible, comfortable_stop, parse_motion_plan, waypoints_text, MotionLimits, Waypoints,
-    WAYPOINTS,
+    check_plausible, comfortable_stop, parse_motion_plan, waypoints_text, Waypoints, WAYPOINTS,
 };
 use crate::openai::{
     is_yes, module_function_prompt, module_question, reasoning_prompt, repair_prompt,
@@ -32,89 +32,9 @@ use crate::openai::{
     ToolProtocol,
 };
 use crate::plan::DrivingPlan;
-use crate::reflect::{reflect, ReflectionParams};
+use crate::reflect::reflect;
 use crate::safety::{publish_safe_plan, CandidateKind, Checks, FlaggedPlan};
 use agent_driver_llm::{Message, Tool};
-
-/// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
-/// fallback always run.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct StageSwitches {
-    /// Tool use (the tool library).
-    pub tools: bool,
-    /// Commonsense memory.
-    pub commonsense: bool,
-    /// Experience memory.
-    pub experience: bool,
-    /// Chain of thought (notable objects and their effects). The embedded motion plan
-    /// reacts to objects only through it.
-    pub chain_of_thought: bool,
-    /// Task planning (the driving plan).
-    pub task_plan: bool,
-    /// Self-reflection (collision check and optimisation).
-    pub reflection: bool,
-}
-
-impl Default for StageSwitches {
-    fn default() -> Self {
-        StageSwitches {
-            tools: true,
-            commonsense: true,
-            experience: true,
-            chain_of_thought: true,
-            task_plan: true,
-            reflection: true,
-        }
-    }
-}
-
-/// Deadlines of the stages that wait on something.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StageDeadlines {
-    /// All tool calls of a frame together.
-    pub tools: Duration,
-    /// The memory query.
-    pub memory: Duration,
-    /// Chain of thought and task plan (LLM calls).
-    pub reasoning: Duration,
-    /// The motion plan (LLM call).
-    pub motion: Duration,
-}
-
-impl Default for StageDeadlines {
-    fn default() -> Self {
-        StageDeadlines {
-            tools: Duration::from_millis(1500),
-            memory: Duration::from_millis(1000),
-            reasoning: Duration::from_secs(20),
-            motion: Duration::from_secs(20),
-        }
-    }
-}
-
-/// Everything the chain needs besides its inputs and services.
-#[derive(Clone, Debug, Default)]
-pub struct ChainConfig {
-    /// Stage switches.
-    pub switches: StageSwitches,
-    /// Stage deadlines.
-    pub deadlines: StageDeadlines,
-    /// The text layer's convention (must match the tool server's).
-    pub text_frame: TextFrame,
-    /// Plausibility limits of a motion plan.
-    pub limits: MotionLimits,
-    /// The embedded reasoner.
-    pub embedded: EmbeddedParams,
-    /// Self-reflection.
-    pub reflection: ReflectionParams,
-    /// Experiences asked for (0 = the memory's default).
-    pub top_k: u32,
-    /// Ask the memory to re-rank with its LLM.
-    pub rerank: bool,
-    /// Deceleration of the last-resort stop, m/s^2 (0 = 2.0).
-    pub stop_decel: f64,
-}
 
 /// Which reasoner answers the reasoning stages.
 #[derive(Clone, Debug, Default)]

@@ -19,6 +19,7 @@
 
 pub mod access;
 pub mod chain;
+pub mod config;
 pub mod ego;
 pub mod embedded;
 pub mod finetune;
