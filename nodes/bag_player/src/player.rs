@@ -294,9 +294,9 @@ async fn wait_for_peers(
         if missing.is_empty() || tokio::time::Instant::now() >= deadline {
             break missing;
         }
-        tokio::select! {
-            _ = node.wait_for_shutdown() => break missing,
-            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+        let poll = tokio::time::sleep(Duration::from_millis(50));
+        if node.until_shutdown(poll).await.is_none() {
+            break missing;
         }
     };
     if missing.is_empty() {
@@ -308,10 +308,7 @@ async fn wait_for_peers(
             missing.join(", ")
         );
     }
-    tokio::select! {
-        _ = node.wait_for_shutdown() => {}
-        _ = tokio::time::sleep(opts.settle) => {}
-    }
+    node.until_shutdown(tokio::time::sleep(opts.settle)).await;
     missing
 }
 
@@ -389,9 +386,13 @@ impl Run<'_> {
             } else {
                 until - now
             };
-            tokio::select! {
-                _ = self.node.wait_for_shutdown() => return true,
-                _ = tokio::time::sleep(step) => {}
+            if self
+                .node
+                .until_shutdown(tokio::time::sleep(step))
+                .await
+                .is_none()
+            {
+                return true;
             }
             let now = tokio::time::Instant::now();
             if now < until && self.clock.is_some() && self.opts.clock_hz > 0.0 {

@@ -7,8 +7,8 @@ use agent_driver_detection_adapter::{normalise, EgoPose, Limits, PoseGate};
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldDetections;
 use agent_driver_interfaces::autoware_perception_msgs::msg::DetectedObjects;
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
-use agent_driver_runtime::diagnostics::{Diagnostics, Level};
 use agent_driver_runtime::node::nanos_from_time as stamp_ns;
+use agent_driver_runtime::relay::Relay;
 use agent_driver_runtime::{qos, ParamSchema, ParamSpec, RosNode};
 use anyhow::Context as _;
 
@@ -54,52 +54,43 @@ async fn main() -> anyhow::Result<()> {
     let wait_s: f64 = node.param("odometry_wait")?;
     let sub = node.subscription::<DetectedObjects>(&input, qos::default())?;
     let odom = node.subscription::<Odometry>(&odom_topic, qos::default())?;
-    let publisher = node.publisher::<WorldDetections>(&output, qos::default())?;
-    let diagnostics = Diagnostics::new(&node, "normalise")?;
-    let builder = diagnostics.builder().clone();
-    let converted = diagnostics.counter("converted");
-    diagnostics.spawn_periodic(Duration::from_secs(1), || (Level::Ok, "running".into()));
+    let relay = Relay::<WorldDetections>::new(&node, &output)?;
 
     // One task owns the gate: odometry, detections and the wait timer all go through it,
     // so a detection released by its odometry keeps the order the gate gives it.
     let mut gate = PoseGate::new(Duration::from_secs_f64(wait_s));
-    let waited = builder.counter("waited_for_odometry");
-    let timed_out = builder.counter("odometry_wait_timed_out");
+    let waited = relay.counter("waited_for_odometry");
+    let timed_out = relay.counter("odometry_wait_timed_out");
     loop {
         let deadline = gate.next_deadline();
-        let released = tokio::select! {
-            _ = node.wait_for_shutdown() => break,
-            (msg, _) = odom.recv() => match EgoPose::from_odometry(&msg) {
-                Some(p) => {
-                    let out = gate.on_pose(stamp_ns(&msg.header.stamp), p);
-                    waited.add(out.len() as u64);
+        let next = node.until_shutdown(async {
+            tokio::select! {
+                (msg, _) = odom.recv() => match EgoPose::from_odometry(&msg) {
+                    Some(p) => {
+                        let out = gate.on_pose(stamp_ns(&msg.header.stamp), p);
+                        waited.add(out.len() as u64);
+                        out
+                    }
+                    None => Vec::new(),
+                },
+                (msg, _info) = sub.recv() => gate.on_detections(msg, Instant::now()),
+                _ = sleep_until(deadline) => {
+                    let out = gate.expire(Instant::now());
+                    timed_out.add(out.len() as u64);
+                    for (msg, _) in &out {
+                        tracing::warn!(
+                            "no odometry at or after stamp {} within {wait_s} s; converted with the nearest known pose",
+                            stamp_ns(&msg.header.stamp)
+                        );
+                    }
                     out
                 }
-                None => Vec::new(),
-            },
-            (msg, _info) = sub.recv() => gate.on_detections(msg, Instant::now()),
-            _ = sleep_until(deadline) => {
-                let out = gate.expire(Instant::now());
-                timed_out.add(out.len() as u64);
-                for (msg, _) in &out {
-                    tracing::warn!(
-                        "no odometry at or after stamp {} within {wait_s} s; converted with the nearest known pose",
-                        stamp_ns(&msg.header.stamp)
-                    );
-                }
-                out
             }
-        };
+        });
+        let Some(released) = next.await else { break };
         for (msg, pose) in released {
             let (out, drops) = normalise(&msg, pose.as_ref(), &limits);
-            for (reason, n) in &drops {
-                builder.counter(&format!("dropped_{reason}")).add(*n);
-                tracing::warn!("dropped {n} object(s): {reason}");
-            }
-            converted.inc();
-            if let Err(e) = publisher.publish(out).await {
-                tracing::warn!("publish on {output}: {e}");
-            }
+            relay.send(out, &drops).await;
         }
     }
     Ok(())

@@ -19,13 +19,8 @@ use anyhow::Context as _;
 fn spawn_echo<T: RosMessage>(node: &RosNode, topic: &str, echoed: Counter) -> anyhow::Result<()> {
     let sub = node.subscription::<T>(topic, qos::default())?;
     let publisher = node.publisher::<T>(&format!("{topic}_echo"), qos::default())?;
-    let node = node.clone();
     tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = node.wait_for_shutdown() => break,
-                (msg, _info) = sub.recv() => msg,
-            };
+        while let Some((msg, _info)) = sub.recv_until_shutdown().await {
             let value = serde_json::to_value(&msg).unwrap_or_default();
             Event::Received {
                 topic: sub.topic(),
@@ -133,9 +128,9 @@ async fn main() -> anyhow::Result<()> {
     let mut n = 0_u64;
     loop {
         let period: f64 = node.param("publish_period")?;
-        tokio::select! {
-            _ = node.wait_for_shutdown() => break,
-            _ = tokio::time::sleep(Duration::from_secs_f64(period)) => {}
+        let sleep = tokio::time::sleep(Duration::from_secs_f64(period));
+        if node.until_shutdown(sleep).await.is_none() {
+            break;
         }
         let greeting: String = node.param("greeting")?;
         if let Err(e) = chatter.try_publish(StringMsg {

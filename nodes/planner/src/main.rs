@@ -19,7 +19,6 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{CallTool, ListTools, Query
 use agent_driver_interfaces::autoware_planning_msgs::msg::Trajectory;
 use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
 use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
-use agent_driver_interfaces::RosMessage;
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{
     plan_frame, ChainConfig, FrameInputs, Reasoner, Services, StageDeadlines, StageSwitches,
@@ -246,26 +245,6 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// Subscribes `topic` and hands every message to `f`.
-fn spawn_sub<T: RosMessage + Send + 'static>(
-    node: &RosNode,
-    topic: &str,
-    mut f: impl FnMut(T) + Send + 'static,
-) -> anyhow::Result<()> {
-    let sub = node.subscription::<T>(topic, qos::default())?;
-    let node = node.clone();
-    tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = node.wait_for_shutdown() => break,
-                (msg, _) = sub.recv() => msg,
-            };
-            f(msg);
-        }
-    });
-    Ok(())
-}
-
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("planner")
@@ -332,58 +311,74 @@ async fn main() -> anyhow::Result<()> {
     {
         let tracker = tracker.clone();
         let insert = insert.clone();
-        spawn_sub::<Odometry>(&node, "/localization/kinematic_state", move |m| {
-            match OdomSample::from_msg(&m) {
-                Some(s) => lock(&tracker).observe(s),
-                None => tracing::warn!("odometry with non-finite values ignored for the history"),
-            }
-            insert(Part::Odometry(Box::new(m)));
-        })?;
+        node.spawn_subscriber::<Odometry>(
+            "/localization/kinematic_state",
+            qos::default(),
+            move |m| {
+                match OdomSample::from_msg(&m) {
+                    Some(s) => lock(&tracker).observe(s),
+                    None => {
+                        tracing::warn!("odometry with non-finite values ignored for the history")
+                    }
+                }
+                insert(Part::Odometry(Box::new(m)));
+            },
+        )?;
     }
     {
         let insert = insert.clone();
-        spawn_sub::<MissionGoal>(&node, "/planning/mission_goal", move |m| {
+        node.spawn_subscriber::<MissionGoal>("/planning/mission_goal", qos::default(), move |m| {
             insert(Part::Goal(m))
         })?;
     }
     {
         let insert = insert.clone();
-        spawn_sub::<WorldDetections>(&node, "/agent_driver/world/detections", move |m| {
-            insert(Part::Detections(Box::new(m)))
-        })?;
+        node.spawn_subscriber::<WorldDetections>(
+            "/agent_driver/world/detections",
+            qos::default(),
+            move |m| insert(Part::Detections(Box::new(m))),
+        )?;
     }
     {
         let insert = insert.clone();
-        spawn_sub::<WorldPredictions>(&node, "/agent_driver/world/predictions", move |m| {
-            insert(Part::Predictions(Box::new(m)))
-        })?;
+        node.spawn_subscriber::<WorldPredictions>(
+            "/agent_driver/world/predictions",
+            qos::default(),
+            move |m| insert(Part::Predictions(Box::new(m))),
+        )?;
     }
     {
         let insert = insert.clone();
-        spawn_sub::<WorldOccupancy>(&node, "/agent_driver/world/occupancy", move |m| {
-            insert(Part::Occupancy(Box::new(m)))
-        })?;
+        node.spawn_subscriber::<WorldOccupancy>(
+            "/agent_driver/world/occupancy",
+            qos::default(),
+            move |m| insert(Part::Occupancy(Box::new(m))),
+        )?;
     }
     {
         let insert = insert.clone();
-        spawn_sub::<WorldMap>(&node, "/agent_driver/world/map", move |m| {
+        node.spawn_subscriber::<WorldMap>("/agent_driver/world/map", qos::default(), move |m| {
             insert(Part::Map(Box::new(m)))
         })?;
     }
     {
         let tracker = tracker.clone();
         let insert = insert.clone();
-        spawn_sub::<AccelWithCovarianceStamped>(&node, "/localization/acceleration", move |m| {
-            let l = &m.accel.accel.linear;
-            let a = Vec2::new(l.x, l.y);
-            // noted before the keyframe can be released by it
-            lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), a);
-            insert(Part::Acceleration(m.header.stamp.clone(), a));
-        })?;
+        node.spawn_subscriber::<AccelWithCovarianceStamped>(
+            "/localization/acceleration",
+            qos::default(),
+            move |m| {
+                let l = &m.accel.accel.linear;
+                let a = Vec2::new(l.x, l.y);
+                // noted before the keyframe can be released by it
+                lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), a);
+                insert(Part::Acceleration(m.header.stamp.clone(), a));
+            },
+        )?;
     }
     {
         let tracker = tracker.clone();
-        spawn_sub::<SceneFrame>(&node, "/agent_driver/scene", move |m| {
+        node.spawn_subscriber::<SceneFrame>("/agent_driver/scene", qos::default(), move |m| {
             lock(&tracker).note_scene(stamp_ns(&m.header.stamp), &m.scene_token);
         })?;
     }
@@ -395,11 +390,7 @@ async fn main() -> anyhow::Result<()> {
         let node = node.clone();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(10));
-            loop {
-                tokio::select! {
-                    _ = node.wait_for_shutdown() => break,
-                    _ = tick.tick() => {}
-                }
+            while node.until_shutdown(tick.tick()).await.is_some() {
                 let ready = lock(&assembler).poll(Instant::now());
                 for k in ready {
                     if !k.missing.is_empty() {
@@ -448,12 +439,10 @@ async fn main() -> anyhow::Result<()> {
     loop {
         let (k, released) = match queue.pop() {
             Some(k) => k,
-            None => {
-                tokio::select! {
-                    _ = node.wait_for_shutdown() => break,
-                    _ = queue.wake.notified() => continue,
-                }
-            }
+            None => match node.until_shutdown(queue.wake.notified()).await {
+                Some(()) => continue,
+                None => break,
+            },
         };
         queue.busy.store(true, Ordering::SeqCst);
         let goal = k.goal.and_then(Goal::from_command).unwrap_or(last_goal);

@@ -33,11 +33,10 @@
 //!     let rate: f64 = node.param("rate_hz")?;
 //!     let out = node.publisher::<StringMsg>("chatter", qos::default())?;
 //!     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
-//!     loop {
-//!         tokio::select! {
-//!             _ = node.wait_for_shutdown() => break, // SIGINT / SIGTERM
-//!             _ = tick.tick() => out.publish(StringMsg { data: "hello".into() }).await?,
-//!         }
+//!     // until SIGINT / SIGTERM; subscriptions have `recv_until_shutdown` and
+//!     // `RosNode::spawn_subscriber` for the same
+//!     while node.until_shutdown(tick.tick()).await.is_some() {
+//!         out.publish(StringMsg { data: "hello".into() }).await?;
 //!     }
 //!     Ok(())
 //! }

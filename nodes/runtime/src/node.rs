@@ -367,6 +367,12 @@ impl RosNode {
         self.inner.shutdown.wait().await
     }
 
+    /// Runs `work` unless the node shuts down first ([`Shutdown::until`]): `None` on
+    /// shutdown, so a loop reads `let Some(x) = node.until_shutdown(work).await else { break };`.
+    pub async fn until_shutdown<F: Future>(&self, work: F) -> Option<F::Output> {
+        self.inner.shutdown.until(work).await
+    }
+
     /// Resolves when the node is dropped or shutdown is triggered (for background tasks).
     pub(crate) fn stopped(&self) -> impl Future<Output = ()> + Send + 'static {
         let a = self.inner.shutdown.clone();
@@ -479,6 +485,22 @@ impl RosNode {
             topic: topic_name,
             decode_errors: AtomicU64::new(0),
         })
+    }
+
+    /// Subscribes `name` (remapped) and hands every message to `on_message` on a task of
+    /// its own, until the node shuts down (the task then ends).
+    pub fn spawn_subscriber<T: RosMessage>(
+        &self,
+        name: &str,
+        qos: QosProfile,
+        mut on_message: impl FnMut(T) + Send + 'static,
+    ) -> Result<tokio::task::JoinHandle<()>, NodeError> {
+        let sub = self.subscription::<T>(name, qos)?;
+        Ok(tokio::spawn(async move {
+            while let Some((msg, _info)) = sub.recv_until_shutdown().await {
+                on_message(msg);
+            }
+        }))
     }
 
     /// A service server on `name` with the node's service mapping and services QoS.
@@ -818,6 +840,18 @@ impl<T: RosMessage> RosSubscription<T> {
                 Err(e) => self.count_error(e),
             }
         }
+    }
+
+    /// The next message, or `None` once the node shuts down (at once if it already has).
+    pub async fn recv_until_shutdown(&self) -> Option<(T, MessageInfo)> {
+        self.node.until_shutdown(self.recv()).await
+    }
+
+    /// The messages as a stream that ends when the node shuts down.
+    pub fn until_shutdown(&self) -> impl futures::Stream<Item = (T, MessageInfo)> + '_ {
+        futures::stream::unfold(self, |sub| async move {
+            sub.recv_until_shutdown().await.map(|m| (m, sub))
+        })
     }
 
     /// A message if one is waiting, without blocking.

@@ -54,6 +54,26 @@ impl Shutdown {
         let _ = rx.wait_for(|stopped| *stopped).await;
     }
 
+    /// Runs `work` unless shutdown comes first: `Some(output)` when `work` finished,
+    /// `None` when shutdown was triggered (before or during it). The one place the
+    /// node loops' `select! { shutdown => break, ... }` lives.
+    ///
+    /// ```
+    /// # #[tokio::main(flavor = "current_thread")] async fn main() {
+    /// use agent_driver_runtime::shutdown::Shutdown;
+    /// let shutdown = Shutdown::new();
+    /// assert_eq!(shutdown.until(async { 7 }).await, Some(7));
+    /// shutdown.trigger();
+    /// assert_eq!(shutdown.until(std::future::pending::<()>()).await, None);
+    /// # }
+    /// ```
+    pub async fn until<F: std::future::Future>(&self, work: F) -> Option<F::Output> {
+        tokio::select! {
+            _ = self.wait() => None,
+            out = work => Some(out),
+        }
+    }
+
     /// Spawns a task that triggers this token on SIGINT (Ctrl-C) or SIGTERM. A second
     /// signal exits the process at once (status 130), for a node stuck in shutdown.
     /// Must be called inside a tokio runtime.

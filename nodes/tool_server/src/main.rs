@@ -41,22 +41,14 @@ fn spawn_sub<T: RosMessage>(
     shared: Shared,
     insert: fn(&mut FrameRing, &T) -> Vec<String>,
 ) -> anyhow::Result<()> {
-    let sub = node.subscription::<T>(topic, qos::default())?;
-    let node = node.clone();
-    let topic = topic.to_string();
-    tokio::spawn(async move {
-        loop {
-            let msg = tokio::select! {
-                _ = node.wait_for_shutdown() => break,
-                (msg, _) = sub.recv() => msg,
-            };
-            let problems = insert(&mut shared.lock(), &msg);
-            for p in problems {
-                tracing::warn!("{topic}: {p}");
-            }
-            shared.arrived.notify_waiters();
+    let topic_name = topic.to_string();
+    node.spawn_subscriber::<T>(topic, qos::default(), move |msg| {
+        let problems = insert(&mut shared.lock(), &msg);
+        for p in problems {
+            tracing::warn!("{topic_name}: {p}");
         }
-    });
+        shared.arrived.notify_waiters();
+    })?;
     Ok(())
 }
 
