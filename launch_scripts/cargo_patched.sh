@@ -10,18 +10,25 @@
 # stock builds, and Cargo.lock is left exactly as committed.
 # A plain `cargo build` (without this script) still works, with stock RustDDS.
 #
-# Overlapping runs are safe: the patched copy is made under a lock, and Cargo.lock is
-# restored from a copy of its stock form (saved only while it is stock), so one run can
-# never save another run's patched lock and "restore" that.
+# Overlapping runs are safe:
+# - the patched copy lives in a folder named after the patches' hash
+#   (target/patched-src/<hash>/rustdds-<version>), made under a lock in a scratch folder
+#   and renamed into place only when complete; so a run never sees a half-patched copy,
+#   and a run that brings new patches never deletes the copy another run is compiling;
+# - Cargo.lock is restored from a copy of its stock form (saved only while it is stock,
+#   under the same lock), so one run can never save another run's patched lock and
+#   "restore" that; each run restores on exit, so the last one out leaves it stock.
 set -euo pipefail
+# The body is one { ... } block, read whole before it runs, and the script is replaced by
+# renaming a new file over it: an edit never changes what a running copy executes.
+{
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 version=0.15.1
 mapfile -t patch_files < <(find "$root/launch_scripts/patches" -maxdepth 1 -name "rustdds-$version-*.patch" | LC_ALL=C sort)
 [ ${#patch_files[@]} -gt 0 ] || { echo "cargo_patched.sh: no launch_scripts/patches/rustdds-$version-*.patch" >&2; exit 1; }
-dest="$root/target/patched-src/rustdds-$version"
-stamp="$dest/.agent_driver_patch.sha256"
-want=$(cat "${patch_files[@]}" | sha256sum | cut -d' ' -f1)
+want=$(for p in "${patch_files[@]}"; do basename "$p"; cat "$p"; done | sha256sum | cut -d' ' -f1)
+dest="$root/target/patched-src/${want:0:16}/rustdds-$version"
 mkdir -p "$root/target"
 lockfile="$root/target/.cargo_patched.lock"
 stock_lock="$root/target/Cargo.lock.stock"
@@ -31,17 +38,20 @@ is_stock() { grep -A2 '^name = "rustdds"$' "$1" | grep -q '^source = "registry+'
 
 (
   flock 9
-  if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
+  if [ ! -d "$dest" ]; then
     cargo fetch --locked -q
     src=$(find "${CARGO_HOME:-$HOME/.cargo}/registry/src" -maxdepth 2 -type d -name "rustdds-$version" | head -n 1)
     [ -n "$src" ] || { echo "cargo_patched.sh: rustdds $version not in the cargo registry" >&2; exit 1; }
-    rm -rf "$dest"
-    mkdir -p "$(dirname "$dest")"
-    cp -r "$src" "$dest"
+    scratch="$(dirname "$dest").tmp.$$"
+    rm -rf "$scratch"
+    mkdir -p "$scratch"
+    cp -r "$src" "$scratch/rustdds-$version"
     for p in "${patch_files[@]}"; do
-      patch -s -p1 -d "$dest" < "$p" || { echo "cargo_patched.sh: $(basename "$p") does not apply" >&2; rm -rf "$dest"; exit 1; }
+      patch -s -p1 -d "$scratch/rustdds-$version" < "$p" || { echo "cargo_patched.sh: $(basename "$p") does not apply" >&2; rm -rf "$scratch"; exit 1; }
     done
-    echo "$want" > "$stamp"
+    mv -T "$scratch" "$(dirname "$dest")"
+    # copies for other patch sets, untouched for a day: no run of ours still compiles them
+    find "$root/target/patched-src" -mindepth 1 -maxdepth 1 -mtime +0 ! -path "$(dirname "$dest")" -exec rm -rf {} +
   fi
   if is_stock Cargo.lock; then
     cp Cargo.lock "$stock_lock.tmp.$$" && mv "$stock_lock.tmp.$$" "$stock_lock"
@@ -62,3 +72,5 @@ restore() {
 trap restore EXIT
 export CARGO_TARGET_DIR="${AGENT_DRIVER_PATCHED_TARGET_DIR:-$root/target/rustdds-patched}"
 cargo --config "patch.crates-io.rustdds.path=\"$dest\"" "$@"
+exit
+}
