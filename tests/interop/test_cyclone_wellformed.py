@@ -1,0 +1,105 @@
+"""Cyclone DDS finds nothing malformed in what our nodes send.
+
+The preemptive ACKNACK of launch_scripts/patches/rustdds-0.15.1-preemptive-acknack.patch
+uses bitmapBase 0 only towards eProsima (Fast DDS) peers, which answer it at once only
+in that form; RTPS requires bitmapBase >= 1, and Cyclone drops base 0 and logs
+"malformed packet received from vendor 1.18" (vendor 1.18 = RustDDS). Here Python
+`cyclonedds` runs with its tracing on (malformed, warning, error and discovery
+categories) into a file, while graph_probe (RMW_IMPLEMENTATION=rmw_cyclonedds_cpp)
+discovers it, matches its endpoints (every reliable reader of graph_probe sends a
+preemptive ACKNACK to the matching Cyclone writer: SEDP's built-in ones and the service
+request reader) and answers service calls. The trace must show the RustDDS participant
+discovered, and no malformed packet. As a control that the trace would show one, the
+test then sends Cyclone one ACKNACK with bitmapBase 0 itself (vendor 1.18, over UDP to
+the domain's metatraffic unicast ports) and requires Cyclone to report it.
+"""
+
+import os
+import re
+import socket
+import struct
+import time
+
+import pytest
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+
+import cyclone_types as ct
+from peers.cyclone_peer import ROS_QOS, ServiceClient, valid, wait_until
+from peers.probe_harness import GraphProbe
+
+TRACED_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General><Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces></General>
+    <Discovery>
+      <ParticipantIndex>auto</ParticipantIndex>
+      <Peers><Peer address="127.0.0.1"/></Peers>
+    </Discovery>
+    <Tracing>
+      <Category>malformed,warning,error,discovery</Category>
+      <OutputFile>{trace}</OutputFile>
+    </Tracing>
+  </Domain>
+</CycloneDDS>
+"""
+
+
+@pytest.fixture
+def traced_dp(ros_domain_id, tmp_path, monkeypatch):
+    """A Cyclone participant on a fresh domain (so the config below is read), traced."""
+    trace = tmp_path / "cyclone.trace"
+    config = tmp_path / "cyclonedds.xml"
+    config.write_text(TRACED_XML.format(trace=trace))
+    monkeypatch.setenv("CYCLONEDDS_URI", config.as_uri())
+    participant = DomainParticipant(ros_domain_id)
+    yield participant, trace
+    participant.__del__()
+
+
+def test_cyclone_logs_no_malformed_packet_from_rustdds(traced_dp, ros_domain_id, tmp_path):
+    dp, trace = traced_dp
+    with GraphProbe((), domain_id=ros_domain_id, rmw="rmw_cyclonedds_cpp", log_dir=tmp_path) as probe:
+        probe.wait_for("ready", timeout=20)
+        chatter = DataReader(dp, Topic(dp, "rt/chatter", ct.String), qos=ROS_QOS)
+        heard = []
+
+        def poll():
+            heard.extend(valid(chatter.take(N=32)))
+            return len(heard) >= 3
+
+        wait_until(poll, 20, "3 chatter messages from graph_probe", probe.describe)
+        client = ServiceClient(dp, "/probe/set_flag", ct.SetBool_Request, ct.SetBool_Response)
+        client.wait_for_service(15.0, probe.describe)
+        for flag in (True, False, True):
+            reply = client.call(data=flag, diag=probe.describe)
+            assert reply.success is flag
+
+    text = trace.read_text(errors="replace")
+    # the tracing works and saw RustDDS: a GUID prefix that starts with its vendor id 01 12
+    assert re.search(r"SPDP ST0 112[0-9a-f]{4}:", text), f"trace shows no RustDDS participant:\n{text[-3000:]}"
+    malformed = [line for line in text.splitlines() if "malformed" in line.lower()]
+    assert not malformed, "Cyclone found malformed packets:\n" + "\n".join(malformed[:20])
+
+    # control: the base-0 ACKNACK the old patch sent to everyone is reported
+    send_base0_acknack(dp, ros_domain_id)
+    wait_until(lambda: "malformed" in trace.read_text(errors="replace").lower(), 5,
+               "Cyclone to report the control ACKNACK with bitmapBase 0 as malformed")
+
+
+def send_base0_acknack(dp, domain_id):
+    """One RTPS message from "vendor 1.18": INFO_DST (the Cyclone participant) and an
+    ACKNACK from SEDP's publications reader to its writer with bitmapBase 0, numBits 0."""
+    header = b"RTPS" + bytes([2, 3, 0x01, 0x12]) + bytes([0x01, 0x12]) + os.urandom(10)
+    info_dst = struct.pack("<BBH", 0x0E, 0x01, 12) + dp.guid.bytes[:12]
+    body = (bytes([0, 0, 3, 0xC7]) + bytes([0, 0, 3, 0xC2])  # reader id, writer id
+            + struct.pack("<iII", 0, 0, 0)  # bitmapBase (high, low) = 0, numBits 0
+            + struct.pack("<i", 1))  # count
+    acknack = struct.pack("<BBH", 0x06, 0x01, len(body)) + body
+    packet = header + info_dst + acknack
+    base = 7400 + 250 * domain_id + 10  # metatraffic unicast port of participant index 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for index in range(8):
+            s.sendto(packet, ("127.0.0.1", base + 2 * index))
+    time.sleep(0.1)
