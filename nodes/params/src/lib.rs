@@ -48,6 +48,9 @@ use thiserror::Error;
 pub mod docgen;
 pub mod duration;
 
+/// The JSON crate of [`Param::default`] and [`NodeParams::from_values`].
+pub use serde_json;
+
 /// The type of a parameter (the ROS 2 parameter types this project uses).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kind {

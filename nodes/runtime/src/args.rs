@@ -111,12 +111,17 @@ pub enum ParamOrigin {
     File(PathBuf),
     /// A `-p` / `--param` rule on the command line.
     CommandLine,
+    /// The node's own section of a `--params-file` (its exact name, no wildcard): a
+    /// name there that the node does not declare is an error, not a warning.
+    NodeFile(PathBuf),
 }
 
 impl fmt::Display for ParamOrigin {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ParamOrigin::File(p) => write!(f, "parameter file {}", p.display()),
+            ParamOrigin::File(p) | ParamOrigin::NodeFile(p) => {
+                write!(f, "parameter file {}", p.display())
+            }
             ParamOrigin::CommandLine => f.write_str("command line -p"),
         }
     }
@@ -329,8 +334,13 @@ impl RosArgs {
             if !node_pattern_matches(pattern, node_fqn) {
                 continue;
             }
+            let own = pattern == node_fqn;
             for (name, e) in entries {
-                result.insert(name.to_owned(), (e.value.clone(), e.origin.clone()));
+                let origin = match &e.origin {
+                    ParamOrigin::File(p) if own => ParamOrigin::NodeFile(p.clone()),
+                    other => other.clone(),
+                };
+                result.insert(name.to_owned(), (e.value.clone(), origin));
             }
         }
         result
@@ -856,7 +866,9 @@ planner:
         assert_eq!(root["rate"].0, ParamValue::Integer(2));
         assert_eq!(root["extra"].0, ParamValue::Integer(2));
         assert_eq!(root["use_sim_time"].0, ParamValue::Bool(true));
-        assert_eq!(root["llm.model"].1, ParamOrigin::File(f.into()));
+        // from the node's own section: an undeclared name there is an error
+        assert_eq!(root["llm.model"].1, ParamOrigin::NodeFile(f.into()));
+        assert_eq!(root["use_sim_time"].1, ParamOrigin::File(f.into()));
         let car = ros.params_for("/car/planner");
         assert_eq!(car["rate"].0, ParamValue::Integer(3));
         assert_eq!(car["extra"].0, ParamValue::Integer(3));

@@ -4,51 +4,90 @@
 //! environment variable that holds it.
 
 use agent_driver_llm::{LlmClient, LlmConfig};
+use agent_driver_params::serde_json::{json, Value};
+use agent_driver_params::{doc, Doc, Param};
 
 use crate::params::{ParamSchema, ParamSpec};
 use crate::{ParamValue, RosNode};
 
-/// Adds `{prefix}.base_url`, `{prefix}.model`, ... (see `agent_driver_llm::PARAM_NAMES`)
-/// to `schema`, read-only, with the client's defaults.
-pub fn declare(schema: ParamSchema, prefix: &str) -> ParamSchema {
+/// The `{prefix}.base_url`, `{prefix}.model`, ... parameters (see
+/// `agent_driver_llm::PARAM_NAMES`), read-only, with the client's defaults
+/// (`LlmConfig::default()`): the one source of their names, defaults and descriptions,
+/// for the node's declarations, the YAML checks and the docs' tables.
+pub fn schema(prefix: &str) -> Vec<Param> {
     let d = LlmConfig::default();
-    let n = |name: &str| format!("{prefix}.{name}");
-    schema
-        .param(
-            ParamSpec::new(&n("base_url"), d.base_url.as_str())
-                .read_only()
-                .description("OpenAI-compatible endpoint up to the API version (…/v1)"),
-        )
-        .param(
-            ParamSpec::new(&n("model"), "")
-                .read_only()
-                .description("model name sent in every request"),
-        )
-        .param(
-            ParamSpec::new(&n("api_key_env"), "")
-                .read_only()
-                .description("name of the environment variable holding the API key (empty: none)"),
-        )
-        .param(
-            ParamSpec::new(&n("flavor"), "auto")
-                .one_of(&["auto", "openai", "vllm", "llamacpp", "ollama"])
-                .read_only()
-                .description("server dialect (constrained decoding mapping)"),
-        )
-        .param(
-            ParamSpec::new(&n("request_timeout_s"), d.request_timeout_s)
-                .read_only()
-                .description("one HTTP attempt, seconds"),
-        )
-        .param(
-            ParamSpec::new(&n("deadline_s"), d.deadline_s)
-                .read_only()
-                .description("one call including retries, seconds"),
-        )
-        .param(ParamSpec::new(&n("max_retries"), i64::from(d.max_retries)).read_only())
-        .param(ParamSpec::new(&n("backoff_initial_s"), d.backoff_initial_s).read_only())
-        .param(ParamSpec::new(&n("backoff_max_s"), d.backoff_max_s).read_only())
-        .param(ParamSpec::new(&n("max_concurrency"), i64::from(d.max_concurrency)).read_only())
+    let p = |name: &str, default: Value, doc: Doc| {
+        Param::new(&format!("{prefix}.{name}"), default, doc.read_only())
+            .expect("the LLM parameters' defaults have types")
+    };
+    vec![
+        p(
+            "base_url",
+            json!(d.base_url),
+            doc(
+                "",
+                "OpenAI-compatible endpoint up to the API version (…/v1)",
+            ),
+        ),
+        p(
+            "model",
+            json!(""),
+            doc("", "model name sent in every request"),
+        ),
+        p(
+            "api_key_env",
+            json!(""),
+            doc(
+                "",
+                "name of the environment variable holding the API key (empty: none)",
+            ),
+        ),
+        p(
+            "flavor",
+            json!("auto"),
+            doc("", "server dialect (constrained decoding mapping)")
+                .one_of(&["auto", "openai", "vllm", "llamacpp", "ollama"]),
+        ),
+        p(
+            "request_timeout_s",
+            json!(d.request_timeout_s),
+            doc("", "one HTTP attempt, seconds"),
+        ),
+        p(
+            "deadline_s",
+            json!(d.deadline_s),
+            doc("", "one call including retries, seconds"),
+        ),
+        p(
+            "max_retries",
+            json!(i64::from(d.max_retries)),
+            doc("", "retries of a failed attempt within the deadline"),
+        ),
+        p(
+            "backoff_initial_s",
+            json!(d.backoff_initial_s),
+            doc("", "first wait before a retry, seconds (doubling)"),
+        ),
+        p(
+            "backoff_max_s",
+            json!(d.backoff_max_s),
+            doc("", "longest wait before a retry, seconds"),
+        ),
+        p(
+            "max_concurrency",
+            json!(i64::from(d.max_concurrency)),
+            doc("", "requests in flight at most"),
+        ),
+    ]
+}
+
+/// Adds the [`schema`] parameters under `prefix` to `schema`.
+pub fn declare(mut declared: ParamSchema, prefix: &str) -> ParamSchema {
+    for p in schema(prefix) {
+        declared = declared
+            .param(ParamSpec::from_param(&p).expect("the LLM parameters' defaults have types"));
+    }
+    declared
 }
 
 /// The validated client configuration from the node's `{prefix}.*` parameters.

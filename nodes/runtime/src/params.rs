@@ -31,6 +31,7 @@ use tokio::sync::watch;
 use crate::args::{validate_param_name, ParamOrigin};
 use crate::paths::{PackageDirs, PathBase, PathError};
 use crate::value::{ParamType, ParamValue};
+use agent_driver_params::NodeParams;
 
 /// A parameter problem; every variant names the parameter.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -105,6 +106,22 @@ pub enum ParamError {
         /// Why the base directory is unknown.
         source: PathError,
     },
+    /// The node's own section of a parameter file gives a name the node does not
+    /// declare (a typo, or a renamed parameter): start-up fails, as with Autoware's
+    /// `additionalProperties: false`. Wildcard sections (`/**:`) only warn.
+    #[error("parameter {name:?} (from {origin}) is not a parameter of this node{hint}")]
+    Undeclared {
+        /// The given name.
+        name: String,
+        /// Where it came from.
+        origin: ParamOrigin,
+        /// `"; did you mean ..."` or empty.
+        hint: String,
+    },
+    /// The values do not make the node's config struct ([`NodeParams::check`] refused
+    /// them, or serde did).
+    #[error("{0}")]
+    Config(String),
     /// The schema itself is wrong (a programming error in the node).
     #[error("parameter schema, {name:?}: {reason}")]
     Schema {
@@ -496,6 +513,106 @@ impl ParamSchema {
     }
 }
 
+impl ParamSchema {
+    /// The declarations of a schema made from a node's config struct
+    /// (`agent_driver_params`): names, types, defaults, ranges, choices, descriptions.
+    pub fn from_schema(schema: &agent_driver_params::Schema) -> Result<ParamSchema, ParamError> {
+        let mut out = ParamSchema::new();
+        for p in &schema.params {
+            out = out.param(ParamSpec::from_param(p)?);
+        }
+        Ok(out)
+    }
+
+    /// [`ParamSchema::from_schema`] of `T`'s schema.
+    pub fn of<T: NodeParams>() -> Result<ParamSchema, ParamError> {
+        let schema = agent_driver_params::Schema::of::<T>().map_err(|e| ParamError::Schema {
+            name: T::NODE.to_owned(),
+            reason: e.to_string(),
+        })?;
+        ParamSchema::from_schema(&schema)
+    }
+}
+
+impl ParamSpec {
+    /// The declaration of one schema parameter.
+    pub fn from_param(p: &agent_driver_params::Param) -> Result<ParamSpec, ParamError> {
+        let default =
+            ParamValue::from_json(&p.default, p.kind).ok_or_else(|| ParamError::Schema {
+                name: p.name.clone(),
+                reason: format!("the default {} is no {}", p.default, p.kind),
+            })?;
+        let mut spec = ParamSpec::new(&p.name, default).description(&p.description);
+        match p.range {
+            Some(agent_driver_params::Range::Integer { from, to }) => {
+                spec = spec.range_i64(from, to)
+            }
+            Some(agent_driver_params::Range::Double { from, to }) => {
+                spec = spec.range_f64(from, to)
+            }
+            None => {}
+        }
+        if !p.choices.is_empty() {
+            let choices: Vec<&str> = p.choices.iter().map(String::as_str).collect();
+            spec = spec.one_of(&choices);
+        }
+        if p.read_only {
+            spec = spec.read_only();
+        }
+        match p.path {
+            Some(agent_driver_params::PathDefault::Share) => {
+                spec = spec.path_default(PathBase::Share)
+            }
+            Some(agent_driver_params::PathDefault::State) => {
+                spec = spec.path_default(PathBase::State)
+            }
+            None => {}
+        }
+        Ok(spec)
+    }
+}
+
+/// The node's config struct `T` from its current parameter values (the ones `T`'s
+/// schema names; others, such as `use_sim_time` or an `llm.*` section, are left out).
+pub fn config<T: NodeParams>(params: &Params) -> Result<T, ParamError> {
+    let schema = agent_driver_params::Schema::of::<T>().map_err(|e| ParamError::Schema {
+        name: T::NODE.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let mut values = BTreeMap::new();
+    for p in &schema.params {
+        let v = params.value(&p.name).ok_or_else(|| ParamError::Unknown {
+            name: p.name.clone(),
+        })?;
+        values.insert(p.name.clone(), v.to_json());
+    }
+    T::from_values(&values).map_err(|e| ParamError::Config(e.to_string()))
+}
+
+/// The declared name nearest to `name` (edit distance at most a third of its length),
+/// for the hint of [`ParamError::Undeclared`].
+fn closest<'a>(name: &str, names: impl Iterator<Item = &'a String>) -> Option<&'a String> {
+    fn distance(a: &str, b: &str) -> usize {
+        let b: Vec<char> = b.chars().collect();
+        let mut row: Vec<usize> = (0..=b.len()).collect();
+        for (i, ca) in a.chars().enumerate() {
+            let mut prev = row[0];
+            row[0] = i + 1;
+            for (j, cb) in b.iter().enumerate() {
+                let cur = row[j + 1];
+                row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
+                prev = cur;
+            }
+        }
+        row[b.len()]
+    }
+    names
+        .map(|n| (distance(name, n), n))
+        .filter(|(d, _)| *d <= name.len().div_ceil(3))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, n)| n)
+}
+
 struct Entry {
     spec: ParamSpec,
     value: ParamValue,
@@ -632,8 +749,10 @@ impl FromParam for ParamValue {
 
 impl Params {
     /// Builds the store from a schema and the values given for this node
-    /// ([`crate::args::RosArgs::params_for`]). Values for undeclared names are ignored
-    /// with a warning (as rclcpp does without `allow_undeclared_parameters`).
+    /// ([`crate::args::RosArgs::params_for`]). A value for an undeclared name from the
+    /// node's own section of a parameter file is an error ([`ParamError::Undeclared`]);
+    /// from a wildcard section or `-p` it is ignored with a warning (as rclcpp does
+    /// without `allow_undeclared_parameters`).
     pub fn new(
         schema: ParamSchema,
         given: &BTreeMap<String, (ParamValue, ParamOrigin)>,
@@ -682,9 +801,19 @@ impl Params {
             );
         }
         for (name, (_, origin)) in given {
-            if !entries.contains_key(name) {
-                tracing::warn!(parameter = %name, "ignoring undeclared parameter (from {origin})");
+            if entries.contains_key(name) {
+                continue;
             }
+            if let ParamOrigin::NodeFile(_) = origin {
+                return Err(ParamError::Undeclared {
+                    name: name.clone(),
+                    origin: origin.clone(),
+                    hint: closest(name, entries.keys())
+                        .map(|c| format!("; did you mean {c:?}?"))
+                        .unwrap_or_default(),
+                });
+            }
+            tracing::warn!(parameter = %name, "ignoring undeclared parameter (from {origin})");
         }
         Ok(Params {
             entries: Arc::new(RwLock::new(entries)),
@@ -1075,6 +1204,102 @@ mod tests {
         ])
         .unwrap();
         assert_eq!(p.get::<i64>("rate_hz").unwrap(), 50);
+    }
+
+    #[test]
+    fn an_undeclared_name_in_the_nodes_own_section_is_an_error_with_a_hint() {
+        let own = ParamOrigin::NodeFile(PathBuf::from("params/planner.yaml"));
+        let mut given = BTreeMap::new();
+        given.insert("rate_hx".to_owned(), (ParamValue::Integer(3), own));
+        let e = Params::new(schema(), &given).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "parameter \"rate_hx\" (from parameter file params/planner.yaml) is not a parameter \
+             of this node; did you mean \"rate_hz\"?"
+        );
+        // far from every name: no hint
+        given.clear();
+        given.insert(
+            "completely_else".to_owned(),
+            (
+                ParamValue::Integer(3),
+                ParamOrigin::NodeFile("p.yaml".into()),
+            ),
+        );
+        let e = Params::new(schema(), &given).unwrap_err();
+        assert!(
+            matches!(e, ParamError::Undeclared { ref hint, .. } if hint.is_empty()),
+            "{e}"
+        );
+        // from a wildcard section or -p: ignored (rclcpp without allow_undeclared)
+        for origin in [ParamOrigin::File("p.yaml".into()), ParamOrigin::CommandLine] {
+            given.clear();
+            given.insert("rate_hx".to_owned(), (ParamValue::Integer(3), origin));
+            assert!(Params::new(schema(), &given).is_ok());
+        }
+    }
+
+    #[derive(serde::Serialize, serde::Deserialize, Debug, PartialEq)]
+    #[serde(default, deny_unknown_fields)]
+    struct Demo {
+        rate_hz: u32,
+        weights: Vec<f64>,
+        mode: String,
+    }
+    impl Default for Demo {
+        fn default() -> Self {
+            Demo {
+                rate_hz: 10,
+                weights: vec![1.0, 2.0],
+                mode: "paper".into(),
+            }
+        }
+    }
+    impl NodeParams for Demo {
+        const NODE: &'static str = "demo";
+        fn docs() -> Vec<agent_driver_params::Doc> {
+            use agent_driver_params::doc;
+            vec![
+                doc("rate_hz", "rate").range_i64(1, 100),
+                doc("weights", "weights").range_f64(0.0, 10.0),
+                doc("mode", "mode").one_of(&["paper", "rep103"]).read_only(),
+            ]
+        }
+    }
+
+    #[test]
+    fn a_config_struct_declares_its_parameters_and_reads_them_back() {
+        let given = given(&[
+            ("rate_hz", ParamValue::Integer(20)),
+            ("weights", ParamValue::IntegerArray(vec![3, 4])),
+        ]);
+        let p = Params::new(ParamSchema::of::<Demo>().unwrap(), &given).unwrap();
+        assert_eq!(p.param_type("weights"), ParamType::DoubleArray);
+        let d = p.describe("mode").unwrap();
+        assert!(
+            d.read_only && d.additional_constraints.contains("rep103"),
+            "{d:?}"
+        );
+        assert!(p
+            .describe("rate_hz")
+            .unwrap()
+            .additional_constraints
+            .contains("[1, 100]"));
+        let cfg: Demo = config(&p).unwrap();
+        assert_eq!(
+            cfg,
+            Demo {
+                rate_hz: 20,
+                weights: vec![3.0, 4.0],
+                mode: "paper".into()
+            }
+        );
+        let bad = given_one("rate_hz", ParamValue::Integer(0));
+        assert!(Params::new(ParamSchema::of::<Demo>().unwrap(), &bad).is_err());
+    }
+
+    fn given_one(k: &str, v: ParamValue) -> BTreeMap<String, (ParamValue, ParamOrigin)> {
+        given(&[(k, v)])
     }
 
     #[test]

@@ -3,6 +3,8 @@
 
 use std::fmt;
 
+use agent_driver_params::serde_json;
+
 /// The type of a parameter, with the numeric codes of `rcl_interfaces/msg/ParameterType`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
@@ -272,6 +274,48 @@ impl fmt::Display for ParamValue {
             ParamValue::IntegerArray(v) => list(f, v),
             ParamValue::DoubleArray(v) => list(f, v),
             ParamValue::StringArray(v) => list(f, v),
+        }
+    }
+}
+
+impl ParamValue {
+    /// A value of `kind` from JSON (a config struct's serde form), `None` when it is not
+    /// one (an integer is widened for a double).
+    pub fn from_json(v: &serde_json::Value, kind: agent_driver_params::Kind) -> Option<ParamValue> {
+        use agent_driver_params::Kind;
+        use serde_json::Value;
+        fn all<T>(v: &Value, f: impl Fn(&Value) -> Option<T>) -> Option<Vec<T>> {
+            v.as_array()?.iter().map(f).collect()
+        }
+        Some(match kind {
+            Kind::Bool => ParamValue::Bool(v.as_bool()?),
+            Kind::Integer => ParamValue::Integer(v.as_i64()?),
+            Kind::Double => ParamValue::Double(v.as_f64()?),
+            Kind::String => ParamValue::String(v.as_str()?.to_owned()),
+            Kind::BoolArray => ParamValue::BoolArray(all(v, Value::as_bool)?),
+            Kind::IntegerArray => ParamValue::IntegerArray(all(v, Value::as_i64)?),
+            Kind::DoubleArray => ParamValue::DoubleArray(all(v, Value::as_f64)?),
+            Kind::StringArray => {
+                ParamValue::StringArray(all(v, |s| s.as_str().map(str::to_owned))?)
+            }
+        })
+    }
+
+    /// This value as JSON (`null` for not set; a double that is not finite too).
+    pub fn to_json(&self) -> serde_json::Value {
+        use serde_json::Value;
+        let num = |d: f64| serde_json::Number::from_f64(d).map_or(Value::Null, Value::Number);
+        match self {
+            ParamValue::NotSet => Value::Null,
+            ParamValue::Bool(b) => Value::Bool(*b),
+            ParamValue::Integer(i) => Value::from(*i),
+            ParamValue::Double(d) => num(*d),
+            ParamValue::String(s) => Value::String(s.clone()),
+            ParamValue::ByteArray(a) => Value::from(a.clone()),
+            ParamValue::BoolArray(a) => Value::from(a.clone()),
+            ParamValue::IntegerArray(a) => Value::from(a.clone()),
+            ParamValue::DoubleArray(a) => Value::Array(a.iter().map(|d| num(*d)).collect()),
+            ParamValue::StringArray(a) => Value::from(a.clone()),
         }
     }
 }
