@@ -27,6 +27,7 @@ use serde::{de::DeserializeOwned, Serialize};
 pub mod dynamic;
 pub mod sample;
 pub mod time;
+pub mod topics;
 
 include!(concat!(env!("OUT_DIR"), "/generated.rs"));
 

@@ -3,6 +3,7 @@
 //! A flag given on the command line wins; otherwise the parameter (`--ros-args -p
 //! rate:=2.0`, a params file); otherwise the default, which is the same for both.
 
+use agent_driver_interfaces::topics;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -34,10 +35,10 @@ pub struct PlayerArgs {
     #[arg(long, value_name = "SEC")]
     pub lockstep_timeout: Option<f64>,
     /// The topic whose header stamp a keyframe's PlanResult must carry.
-    #[arg(long, default_value = "/localization/kinematic_state")]
+    #[arg(long, default_value = topics::ODOMETRY)]
     pub lockstep_topic: String,
     /// Where the planner publishes its PlanResult.
-    #[arg(long, default_value = "/agent_driver/plan")]
+    #[arg(long, default_value = topics::PLAN)]
     pub plan_topic: String,
     /// Messages whose log times are within this many seconds of a keyframe's first
     /// message belong to that keyframe (0: equal log times only, as generated bags have).

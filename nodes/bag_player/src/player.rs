@@ -1,6 +1,7 @@
 //! The playback loop: open the bag, make one raw writer per topic, wait for subscribers,
 //! publish keyframe by keyframe (timed or lockstep) with `/clock`, and count what happened.
 
+use agent_driver_interfaces::topics;
 use std::collections::HashSet;
 use std::fmt;
 use std::path::PathBuf;
@@ -209,7 +210,7 @@ pub async fn play(node: &RosNode, opts: &PlayerOptions) -> Result<Summary, PlayE
 
     let clock = if opts.clock {
         Some(node.publisher::<Clock>(
-            "/clock",
+            topics::CLOCK,
             qos::default().history(qos::History::KeepLast { depth: 1 }),
         )?)
     } else {

@@ -21,6 +21,7 @@
 
 #![warn(missing_docs)]
 
+use agent_driver_interfaces::topics;
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -46,7 +47,11 @@ pub struct TopicSelector {
 }
 
 /// Topics `--all` leaves out unless named: ROS's own plumbing.
-const PLUMBING: &[&str] = &["/rosout", "/parameter_events", "/ros_discovery_info"];
+const PLUMBING: &[&str] = &[
+    topics::ROSOUT,
+    topics::PARAMETER_EVENTS,
+    topics::ROS_DISCOVERY_INFO,
+];
 
 impl TopicSelector {
     /// Whether `topic` should be recorded.

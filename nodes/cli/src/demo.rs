@@ -8,6 +8,7 @@
 //! merged into one bag before scoring, so the table is the same as a single run's
 //! whenever the planner is deterministic (the embedded reasoner is).
 
+use agent_driver_interfaces::topics;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -19,23 +20,6 @@ use anyhow::{bail, Context, Result};
 use crate::graph::{
     check_executables, fresh_dir, in_parallel, run_logged, GraphArgs, Managed, MemoryArgs, Progress,
 };
-
-/// The planner's result topic (what is recorded and scored).
-const PLAN_TOPIC: &str = "/agent_driver/plan";
-/// The planner's reasoning trace (recorded beside the plans for inspection).
-const TRACE_TOPIC: &str = "/agent_driver/trace";
-/// The topic that marks a keyframe's scene.
-const SCENE_TOPIC: &str = "/agent_driver/scene";
-/// Topics whose subscribers the player waits for: the graph's inputs.
-const GRAPH_INPUTS: [&str; 7] = [
-    "/perception/object_recognition/detection/objects",
-    "/perception/object_recognition/objects",
-    "/perception/occupancy/forecast",
-    "/perception/map/bev",
-    "/localization/kinematic_state",
-    "/localization/acceleration",
-    "/planning/mission_goal",
-];
 
 /// Options of `agent_driver demo`.
 #[derive(clap::Args, Debug, Clone)]
@@ -169,7 +153,7 @@ pub fn run(args: &DemoArgs) -> Result<ExitCode> {
             args.graph.reasoner,
             plans.display()
         )],
-        plan_topic: PLAN_TOPIC.to_string(),
+        plan_topic: topics::PLAN.to_string(),
         baselines: true,
         allow_missing: false,
         json: Some(args.out.join("metrics.json")),
@@ -202,7 +186,7 @@ fn shard_bag(bag: &Path, out: &Path, n: usize, keep: Subset) -> Result<Vec<(Path
     // keyframe (log time) -> scene index, in order of first appearance
     let mut scene_of_time: BTreeMap<u64, usize> = BTreeMap::new();
     let mut scene_index: BTreeMap<String, usize> = BTreeMap::new();
-    for m in reader.messages().filter(|m| &*m.topic == SCENE_TOPIC) {
+    for m in reader.messages().filter(|m| &*m.topic == topics::SCENE) {
         let frame: agent_driver_interfaces::agent_driver_msgs::msg::SceneFrame = m.decode()?;
         let next = scene_index.len();
         let idx = *scene_index.entry(frame.scene_token).or_insert(next);
@@ -215,8 +199,9 @@ fn shard_bag(bag: &Path, out: &Path, n: usize, keep: Subset) -> Result<Vec<(Path
     }
     if scene_of_time.is_empty() {
         bail!(
-            "{} has no {SCENE_TOPIC} messages: not a scenario bag (see docs/bags.md)",
-            bag.display()
+            "{} has no {} messages: not a scenario bag (see docs/bags.md)",
+            bag.display(),
+            topics::SCENE
         );
     }
     if n == 1 && keep.scenes.is_none() && keep.keyframes.is_none() {
@@ -246,7 +231,7 @@ fn shard_bag(bag: &Path, out: &Path, n: usize, keep: Subset) -> Result<Vec<(Path
             if scene % n != w {
                 continue;
             }
-            if &*m.topic == SCENE_TOPIC {
+            if &*m.topic == topics::SCENE {
                 keyframes += 1;
             }
             writer.write(ids[&*m.topic], m.log_time, m.publish_time, &m.data)?;
@@ -266,7 +251,7 @@ fn merge_plan_bags(bags: &[PathBuf], out: &Path) -> Result<()> {
         for d in reader.damage() {
             eprintln!("demo: warning: {}: {d}", bag.display());
         }
-        let Some(topic) = reader.topic(PLAN_TOPIC) else {
+        let Some(topic) = reader.topic(topics::PLAN) else {
             continue;
         };
         let tid = match id {
@@ -283,7 +268,7 @@ fn merge_plan_bags(bags: &[PathBuf], out: &Path) -> Result<()> {
                 t
             }
         };
-        for m in reader.messages().filter(|m| &*m.topic == PLAN_TOPIC) {
+        for m in reader.messages().filter(|m| &*m.topic == topics::PLAN) {
             writer.write(tid, m.log_time, m.publish_time, &m.data)?;
         }
     }
@@ -316,7 +301,7 @@ fn run_worker(
         .arg("-o")
         .arg(&plans)
         .arg("--topics")
-        .arg(format!("{PLAN_TOPIC},{TRACE_TOPIC}"))
+        .arg(format!("{},{}", topics::PLAN, topics::TRACE))
         .env("ROS_DOMAIN_ID", &domain);
     let mut recorder = Managed::spawn(
         "demo",
@@ -334,7 +319,7 @@ fn run_worker(
         .arg("--wait-for-subscribers")
         .arg(args.startup_timeout.to_string())
         .arg("--wait-for")
-        .arg(GRAPH_INPUTS.join(","))
+        .arg(topics::SCENARIO_INPUTS.join(","))
         .arg("--settle")
         .arg("2.0")
         .arg("--progress-interval")

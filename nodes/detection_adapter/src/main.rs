@@ -1,15 +1,16 @@
 //! `detection_adapter` executable: DetectedObjects (+ the odometry of each message's
 //! stamp for world-frame input) -> `/agent_driver/world/detections`, dropped items counted on `/diagnostics`.
 
+use agent_driver_interfaces::topics;
 use std::time::{Duration, Instant};
 
-use agent_driver_detection_adapter::{normalise, EgoPose, Limits, PoseGate};
+use agent_driver_detection_adapter::{normalise, DetectionAdapterParams, EgoPose, PoseGate};
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldDetections;
 use agent_driver_interfaces::autoware_perception_msgs::msg::DetectedObjects;
 use agent_driver_interfaces::nav_msgs::msg::Odometry;
 use agent_driver_runtime::node::nanos_from_time as stamp_ns;
 use agent_driver_runtime::relay::Relay;
-use agent_driver_runtime::{qos, ParamSchema, ParamSpec, RosNode};
+use agent_driver_runtime::{params, qos, ParamSchema, RosNode};
 use anyhow::Context as _;
 
 /// Sleeps until `deadline`, or forever when there is none.
@@ -23,35 +24,12 @@ async fn sleep_until(deadline: Option<Instant>) {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("detection_adapter")
-        .schema(
-            ParamSchema::new()
-                .param(ParamSpec::new(
-                    "input_topic",
-                    "/perception/object_recognition/detection/objects",
-                ))
-                .param(ParamSpec::new(
-                    "odometry_topic",
-                    "/localization/kinematic_state",
-                ))
-                .param(ParamSpec::new(
-                    "output_topic",
-                    "/agent_driver/world/detections",
-                ))
-                .param(ParamSpec::new("max_dimension", 30.0).range_f64(0.1, 1000.0))
-                .param(ParamSpec::new("max_range", 200.0).range_f64(1.0, 10000.0))
-                // how long a world-frame detection waits for the odometry of its stamp
-                .param(ParamSpec::new("odometry_wait", 0.5).range_f64(0.0, 10.0)),
-        )
+        .schema(ParamSchema::of::<DetectionAdapterParams>()?)
         .build()
         .context("cannot start detection_adapter")?;
-    let input: String = node.param("input_topic")?;
-    let odom_topic: String = node.param("odometry_topic")?;
-    let output: String = node.param("output_topic")?;
-    let limits = Limits {
-        max_dimension: node.param("max_dimension")?,
-        max_range: node.param("max_range")?,
-    };
-    let wait_s: f64 = node.param("odometry_wait")?;
+    let cfg: DetectionAdapterParams = params::config(node.params())?;
+    let (limits, wait_s) = (cfg.limits(), cfg.odometry_wait);
+    let (input, odom_topic, output) = (cfg.input_topic, cfg.odometry_topic, cfg.output_topic);
     let sub = node.subscription::<DetectedObjects>(&input, qos::default())?;
     let odom = node.subscription::<Odometry>(&odom_topic, qos::default())?;
     let relay = Relay::<WorldDetections>::new(&node, &output)?;

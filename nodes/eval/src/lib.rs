@@ -239,7 +239,7 @@ pub struct EvalArgs {
     #[arg(value_name = "[LABEL=]PLAN_BAG")]
     pub plans: Vec<String>,
     /// Topic of the PlanResults in the plan bags.
-    #[arg(long, default_value = scenario::PLAN_TOPIC)]
+    #[arg(long, default_value = agent_driver_interfaces::topics::PLAN)]
     pub plan_topic: String,
     /// Also score the baselines computed from the scenario bag: constant velocity,
     /// ego-only (constant acceleration and yaw rate from the 2 s history), expert.

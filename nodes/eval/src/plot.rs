@@ -27,13 +27,7 @@ use crate::metric::{FrameResult, FrameStatus, RunKind};
 use crate::report::Report;
 use crate::scenario::{stamp_ns, yaw_of, PlanSet, Scenario};
 use crate::EvalError;
-
-/// Detections topic.
-pub const DETECTIONS_TOPIC: &str = "/perception/object_recognition/detection/objects";
-/// Predictions topic.
-pub const PREDICTIONS_TOPIC: &str = "/perception/object_recognition/objects";
-/// BEV map topic.
-pub const MAP_TOPIC: &str = "/perception/map/bev";
+use agent_driver_interfaces::topics;
 
 const PX_PER_M: f32 = 4.0;
 const BEHIND_M: f32 = 15.0;
@@ -59,11 +53,12 @@ fn read_perception(
 ) -> Result<BTreeMap<i64, Perception>, EvalError> {
     let reader = BagReader::open(bag)?;
     let mut out: BTreeMap<i64, Perception> = BTreeMap::new();
-    let filter = MessageFilter::new().topics([DETECTIONS_TOPIC, PREDICTIONS_TOPIC, MAP_TOPIC]);
+    let filter =
+        MessageFilter::new().topics([topics::DETECTIONS, topics::PREDICTIONS, topics::BEV_MAP]);
     for m in reader.messages_filtered(&filter) {
         // A perception message that does not decode only costs its layer in the picture.
         match &*m.topic {
-            DETECTIONS_TOPIC => {
+            topics::DETECTIONS => {
                 let Ok(msg) = m.decode::<DetectedObjects>() else {
                     continue;
                 };
@@ -85,7 +80,7 @@ fn read_perception(
                     ));
                 }
             }
-            PREDICTIONS_TOPIC => {
+            topics::PREDICTIONS => {
                 let Ok(msg) = m.decode::<PredictedObjects>() else {
                     continue;
                 };
@@ -108,7 +103,7 @@ fn read_perception(
                     }
                 }
             }
-            MAP_TOPIC => {
+            topics::BEV_MAP => {
                 let Ok(msg) = m.decode::<BevMap>() else {
                     continue;
                 };

@@ -15,19 +15,7 @@ use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path as PathMsg};
 
 use crate::geometry::{GroundTruth, Occupancy, Waypoints, DT, STEPS};
 use crate::EvalError;
-
-/// Odometry topic (pose in `map`, twist in `base_link`).
-pub const ODOMETRY_TOPIC: &str = "/localization/kinematic_state";
-/// Ground-truth ego future.
-pub const EGO_FUTURE_TOPIC: &str = "/ground_truth/ego_future";
-/// Ground-truth vehicle occupancy.
-pub const GT_VEHICLES_TOPIC: &str = "/ground_truth/occupancy/vehicles";
-/// Ground-truth pedestrian occupancy.
-pub const GT_PEDESTRIANS_TOPIC: &str = "/ground_truth/occupancy/pedestrians";
-/// Scene and keyframe identity.
-pub const SCENE_TOPIC: &str = "/agent_driver/scene";
-/// Default topic of the planner's results.
-pub const PLAN_TOPIC: &str = "/agent_driver/plan";
+use agent_driver_interfaces::topics;
 
 /// A stamp jump that starts a new scene when no `SceneFrame` says so (s), as in docs/bags.md.
 pub const SCENE_GAP_S: f64 = 1.5;
@@ -80,7 +68,7 @@ impl OdomSample {
             Ok(s)
         } else {
             Err(EvalError::BadMessage {
-                topic: ODOMETRY_TOPIC.into(),
+                topic: topics::ODOMETRY.into(),
                 stamp_ns: s.stamp_ns,
                 reason: "non-finite pose or twist".into(),
             })
@@ -141,45 +129,45 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, EvalError> {
     for d in &damage {
         tracing::warn!(bag = %path.display(), "damaged scenario bag: {d}");
     }
-    if reader.topic(EGO_FUTURE_TOPIC).is_none() {
+    if reader.topic(topics::GT_EGO_FUTURE).is_none() {
         return Err(EvalError::MissingTopic {
             bag: path.to_path_buf(),
-            topic: EGO_FUTURE_TOPIC.into(),
+            topic: topics::GT_EGO_FUTURE.into(),
         });
     }
     let filter = MessageFilter::new().topics([
-        ODOMETRY_TOPIC,
-        EGO_FUTURE_TOPIC,
-        GT_VEHICLES_TOPIC,
-        GT_PEDESTRIANS_TOPIC,
-        SCENE_TOPIC,
+        topics::ODOMETRY,
+        topics::GT_EGO_FUTURE,
+        topics::GT_VEHICLES,
+        topics::GT_PEDESTRIANS,
+        topics::SCENE,
     ]);
     let mut by_stamp: BTreeMap<i64, Partial> = BTreeMap::new();
     let mut odometry: Vec<OdomSample> = Vec::new();
     for m in reader.messages_filtered(&filter) {
         match &*m.topic {
-            ODOMETRY_TOPIC => {
+            topics::ODOMETRY => {
                 let s = OdomSample::from_msg(&decode::<Odometry>(m)?)?;
                 by_stamp.entry(s.stamp_ns).or_default().odometry = Some(s.clone());
                 odometry.push(s);
             }
-            EGO_FUTURE_TOPIC => {
+            topics::GT_EGO_FUTURE => {
                 let msg = decode::<PathMsg>(m)?;
                 let t = stamp_ns(&msg.header.stamp);
                 by_stamp.entry(t).or_default().future = Some(read_future(&msg, t)?);
             }
-            GT_VEHICLES_TOPIC | GT_PEDESTRIANS_TOPIC => {
+            topics::GT_VEHICLES | topics::GT_PEDESTRIANS => {
                 let msg = decode::<OccupancyForecast>(m)?;
                 let t = stamp_ns(&msg.header.stamp);
                 let grids = read_forecast(&msg, &m.topic, t)?;
                 let e = by_stamp.entry(t).or_default();
-                if &*m.topic == GT_VEHICLES_TOPIC {
+                if &*m.topic == topics::GT_VEHICLES {
                     e.vehicles = Some(grids);
                 } else {
                     e.pedestrians = Some(grids);
                 }
             }
-            SCENE_TOPIC => {
+            topics::SCENE => {
                 let msg = decode::<SceneFrame>(m)?;
                 let t = stamp_ns(&msg.header.stamp);
                 by_stamp.entry(t).or_default().scene = Some(msg);
@@ -200,8 +188,10 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, EvalError> {
             stamp_ns: t,
             reason: "the keyframe has a ground-truth future but no message on this topic".into(),
         };
-        let vehicles = p.vehicles.ok_or_else(|| missing(GT_VEHICLES_TOPIC))?;
-        let pedestrians = p.pedestrians.ok_or_else(|| missing(GT_PEDESTRIANS_TOPIC))?;
+        let vehicles = p.vehicles.ok_or_else(|| missing(topics::GT_VEHICLES))?;
+        let pedestrians = p
+            .pedestrians
+            .ok_or_else(|| missing(topics::GT_PEDESTRIANS))?;
         let jumped = last
             .as_ref()
             .is_none_or(|(lt, _, _)| (t - lt) as f64 / NS > SCENE_GAP_S);
@@ -271,7 +261,7 @@ fn read_future(msg: &PathMsg, t: i64) -> Result<Waypoints, EvalError> {
         poses.remove(0);
     }
     let bad = |reason: String| EvalError::BadMessage {
-        topic: EGO_FUTURE_TOPIC.into(),
+        topic: topics::GT_EGO_FUTURE.into(),
         stamp_ns: t,
         reason,
     };

@@ -3,6 +3,7 @@
 
 use agent_driver_interfaces::agent_driver_msgs::msg::BevMap;
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldMap;
+use agent_driver_interfaces::topics;
 use agent_driver_map_adapter::normalise;
 use agent_driver_runtime::relay::run_normaliser;
 use agent_driver_runtime::{ParamSchema, ParamSpec, RosNode};
@@ -13,11 +14,9 @@ async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("map_adapter")
         .schema(
             ParamSchema::new()
+                .param(ParamSpec::new("input_topic", topics::BEV_MAP).description("input topic"))
                 .param(
-                    ParamSpec::new("input_topic", "/perception/map/bev").description("input topic"),
-                )
-                .param(
-                    ParamSpec::new("output_topic", "/agent_driver/world/map")
+                    ParamSpec::new("output_topic", topics::WORLD_MAP)
                         .description("normalised output topic"),
                 ),
         )

@@ -3,6 +3,7 @@
 
 use agent_driver_interfaces::agent_driver_msgs::msg::OccupancyForecast;
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldOccupancy;
+use agent_driver_interfaces::topics;
 use agent_driver_occupancy_adapter::normalise;
 use agent_driver_runtime::relay::run_normaliser;
 use agent_driver_runtime::{ParamSchema, ParamSpec, RosNode};
@@ -13,12 +14,9 @@ async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("occupancy_adapter")
         .schema(
             ParamSchema::new()
+                .param(ParamSpec::new("input_topic", topics::OCCUPANCY).description("input topic"))
                 .param(
-                    ParamSpec::new("input_topic", "/perception/occupancy/forecast")
-                        .description("input topic"),
-                )
-                .param(
-                    ParamSpec::new("output_topic", "/agent_driver/world/occupancy")
+                    ParamSpec::new("output_topic", topics::WORLD_OCCUPANCY)
                         .description("normalised output topic"),
                 ),
         )

@@ -6,6 +6,7 @@
 
 mod dds;
 
+use agent_driver_interfaces::topics;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -311,30 +312,26 @@ async fn main() -> anyhow::Result<()> {
     {
         let tracker = tracker.clone();
         let insert = insert.clone();
-        node.spawn_subscriber::<Odometry>(
-            "/localization/kinematic_state",
-            qos::default(),
-            move |m| {
-                match OdomSample::from_msg(&m) {
-                    Some(s) => lock(&tracker).observe(s),
-                    None => {
-                        tracing::warn!("odometry with non-finite values ignored for the history")
-                    }
+        node.spawn_subscriber::<Odometry>(topics::ODOMETRY, qos::default(), move |m| {
+            match OdomSample::from_msg(&m) {
+                Some(s) => lock(&tracker).observe(s),
+                None => {
+                    tracing::warn!("odometry with non-finite values ignored for the history")
                 }
-                insert(Part::Odometry(Box::new(m)));
-            },
-        )?;
+            }
+            insert(Part::Odometry(Box::new(m)));
+        })?;
     }
     {
         let insert = insert.clone();
-        node.spawn_subscriber::<MissionGoal>("/planning/mission_goal", qos::default(), move |m| {
+        node.spawn_subscriber::<MissionGoal>(topics::MISSION_GOAL, qos::default(), move |m| {
             insert(Part::Goal(m))
         })?;
     }
     {
         let insert = insert.clone();
         node.spawn_subscriber::<WorldDetections>(
-            "/agent_driver/world/detections",
+            topics::WORLD_DETECTIONS,
             qos::default(),
             move |m| insert(Part::Detections(Box::new(m))),
         )?;
@@ -342,7 +339,7 @@ async fn main() -> anyhow::Result<()> {
     {
         let insert = insert.clone();
         node.spawn_subscriber::<WorldPredictions>(
-            "/agent_driver/world/predictions",
+            topics::WORLD_PREDICTIONS,
             qos::default(),
             move |m| insert(Part::Predictions(Box::new(m))),
         )?;
@@ -350,14 +347,14 @@ async fn main() -> anyhow::Result<()> {
     {
         let insert = insert.clone();
         node.spawn_subscriber::<WorldOccupancy>(
-            "/agent_driver/world/occupancy",
+            topics::WORLD_OCCUPANCY,
             qos::default(),
             move |m| insert(Part::Occupancy(Box::new(m))),
         )?;
     }
     {
         let insert = insert.clone();
-        node.spawn_subscriber::<WorldMap>("/agent_driver/world/map", qos::default(), move |m| {
+        node.spawn_subscriber::<WorldMap>(topics::WORLD_MAP, qos::default(), move |m| {
             insert(Part::Map(Box::new(m)))
         })?;
     }
@@ -365,7 +362,7 @@ async fn main() -> anyhow::Result<()> {
         let tracker = tracker.clone();
         let insert = insert.clone();
         node.spawn_subscriber::<AccelWithCovarianceStamped>(
-            "/localization/acceleration",
+            topics::ACCELERATION,
             qos::default(),
             move |m| {
                 let l = &m.accel.accel.linear;
@@ -378,7 +375,7 @@ async fn main() -> anyhow::Result<()> {
     }
     {
         let tracker = tracker.clone();
-        node.spawn_subscriber::<SceneFrame>("/agent_driver/scene", qos::default(), move |m| {
+        node.spawn_subscriber::<SceneFrame>(topics::SCENE, qos::default(), move |m| {
             lock(&tracker).note_scene(stamp_ns(&m.header.stamp), &m.scene_token);
         })?;
     }
@@ -402,22 +399,22 @@ async fn main() -> anyhow::Result<()> {
         });
     }
 
-    let traj_pub = node.publisher::<Trajectory>("/planning/trajectory", qos::default())?;
-    let path_pub = node.publisher::<Path>("/planning/path", qos::default())?;
-    let plan_pub = node.publisher::<PlanResult>("/agent_driver/plan", qos::default())?;
-    let trace_pub = node.publisher::<ReasoningTrace>("/agent_driver/trace", qos::default())?;
+    let traj_pub = node.publisher::<Trajectory>(topics::TRAJECTORY, qos::default())?;
+    let path_pub = node.publisher::<Path>(topics::PATH, qos::default())?;
+    let plan_pub = node.publisher::<PlanResult>(topics::PLAN, qos::default())?;
+    let trace_pub = node.publisher::<ReasoningTrace>(topics::TRACE, qos::default())?;
     let ms = |n: &str| -> anyhow::Result<Duration> {
         Ok(Duration::from_millis(node.param::<i64>(n)? as u64))
     };
     let retry = ms("services.retry_after_ms")?;
     let tools = dds::DdsTools::new(
-        node.service_client::<CallTool>("/agent_driver/call_tool")?,
-        node.service_client::<ListTools>("/agent_driver/list_tools")?,
+        node.service_client::<CallTool>(topics::CALL_TOOL)?,
+        node.service_client::<ListTools>(topics::LIST_TOOLS)?,
         ms("services.call_timeout_ms")?,
         retry,
     );
     let memory = dds::DdsMemory::new(
-        node.service_client::<QueryMemory>("/agent_driver/memory/query")?,
+        node.service_client::<QueryMemory>(topics::MEMORY_QUERY)?,
         ms("services.memory_timeout_ms")?,
         retry,
     );

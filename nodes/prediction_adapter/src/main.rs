@@ -3,6 +3,7 @@
 
 use agent_driver_interfaces::agent_driver_msgs::msg::WorldPredictions;
 use agent_driver_interfaces::autoware_perception_msgs::msg::PredictedObjects;
+use agent_driver_interfaces::topics;
 use agent_driver_prediction_adapter::{normalise, Resample};
 use agent_driver_runtime::relay::run_normaliser;
 use agent_driver_runtime::{ParamSchema, ParamSpec, RosNode};
@@ -13,14 +14,8 @@ async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("prediction_adapter")
         .schema(
             ParamSchema::new()
-                .param(ParamSpec::new(
-                    "input_topic",
-                    "/perception/object_recognition/objects",
-                ))
-                .param(ParamSpec::new(
-                    "output_topic",
-                    "/agent_driver/world/predictions",
-                ))
+                .param(ParamSpec::new("input_topic", topics::PREDICTIONS))
+                .param(ParamSpec::new("output_topic", topics::WORLD_PREDICTIONS))
                 .param(ParamSpec::new("resample_dt", 0.5).range_f64(0.05, 5.0))
                 .param(ParamSpec::new("max_steps", 12_i64).range_i64(1, 100))
                 .param(ParamSpec::new("max_range", 200.0).range_f64(1.0, 10000.0)),

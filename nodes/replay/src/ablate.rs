@@ -6,6 +6,7 @@
 //! with `agent_driver_eval` in both conventions. Deterministic: no timing enters the
 //! table or the JSON.
 
+use agent_driver_interfaces::topics;
 use std::path::{Path, PathBuf};
 
 use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
@@ -46,7 +47,7 @@ pub struct AblateArgs {
     #[arg(long, value_name = "PLAN_BAG", conflicts_with_all = ["bag", "train_bags"])]
     pub latency: Option<PathBuf>,
     /// The PlanResult topic of `--latency`.
-    #[arg(long, default_value = "/agent_driver/plan")]
+    #[arg(long, default_value = topics::PLAN)]
     pub topic: String,
 }
 

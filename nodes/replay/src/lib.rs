@@ -15,6 +15,7 @@ pub mod ablate;
 pub mod export;
 pub mod latency;
 
+use agent_driver_interfaces::topics;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -125,7 +126,7 @@ pub fn read_bag(bag: &Path) -> Result<BagKeyframes, ReplayError> {
     for m in reader.messages() {
         let p = pending.entry(m.log_time).or_default();
         match &*m.topic {
-            "/localization/kinematic_state" => {
+            topics::ODOMETRY => {
                 if let Some(o) = decode::<Odometry>(m, skips) {
                     ego_pose = agent_driver_detection_adapter::EgoPose::from_odometry(&o);
                     if let Some(s) = OdomSample::from_msg(&o) {
@@ -133,19 +134,19 @@ pub fn read_bag(bag: &Path) -> Result<BagKeyframes, ReplayError> {
                     }
                 }
             }
-            "/localization/acceleration" => {
+            topics::ACCELERATION => {
                 if let Some(a) = decode::<AccelWithCovarianceStamped>(m, skips) {
                     let lin = &a.accel.accel.linear;
                     tracker.note_acceleration(stamp_ns(&a.header.stamp), Vec2::new(lin.x, lin.y));
                 }
             }
-            "/planning/mission_goal" => p.goal = decode(m, skips),
-            "/perception/object_recognition/detection/objects" => p.detections = decode(m, skips),
-            "/perception/object_recognition/objects" => p.predictions = decode(m, skips),
-            "/perception/occupancy/forecast" => p.occupancy = decode(m, skips),
-            "/perception/map/bev" => p.map = decode(m, skips),
-            "/ground_truth/ego_future" => p.future = decode(m, skips),
-            "/agent_driver/scene" => {
+            topics::MISSION_GOAL => p.goal = decode(m, skips),
+            topics::DETECTIONS => p.detections = decode(m, skips),
+            topics::PREDICTIONS => p.predictions = decode(m, skips),
+            topics::OCCUPANCY => p.occupancy = decode(m, skips),
+            topics::BEV_MAP => p.map = decode(m, skips),
+            topics::GT_EGO_FUTURE => p.future = decode(m, skips),
+            topics::SCENE => {
                 let Some(scene) = decode::<SceneFrame>(m, skips) else {
                     continue;
                 };

@@ -1,6 +1,7 @@
 //! Health on `/diagnostics` (`diagnostic_msgs/DiagnosticArray`): a status line plus
 //! named counters (dropped items, lost frames, fallbacks...) that any task can bump.
 
+use agent_driver_interfaces::topics;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -129,7 +130,7 @@ impl Diagnostics {
     pub fn new(node: &RosNode, component: &str) -> Result<Self, NodeError> {
         Ok(Diagnostics {
             builder: StatusBuilder::new(node.name(), component),
-            publisher: node.publisher("/diagnostics", qos::default())?,
+            publisher: node.publisher(topics::DIAGNOSTICS, qos::default())?,
             node: node.clone(),
         })
     }

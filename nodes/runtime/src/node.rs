@@ -2,6 +2,7 @@
 //! environment, with typed publishers, subscriptions, service servers and clients whose
 //! names go through remapping.
 
+use agent_driver_interfaces::topics;
 use std::collections::HashSet;
 use std::future::Future;
 use std::net::{IpAddr, Ipv4Addr};
@@ -604,7 +605,7 @@ impl RosNode {
         if self.inner.clock_started.swap(true, Ordering::AcqRel) {
             return;
         }
-        let sub = match self.subscription::<Clock>("/clock", qos::clock()) {
+        let sub = match self.subscription::<Clock>(topics::CLOCK, qos::clock()) {
             Ok(s) => s,
             Err(e) => {
                 tracing::error!("cannot subscribe to /clock, sim time stays at zero: {e}");
@@ -640,7 +641,7 @@ impl RosNode {
     }
 
     fn start_rosout(&self) -> Result<(), NodeError> {
-        let publisher = self.publisher::<Log>("/rosout", qos::rosout())?;
+        let publisher = self.publisher::<Log>(topics::ROSOUT, qos::rosout())?;
         let (tx, mut rx) = tokio::sync::mpsc::channel::<logging::LogRecord>(256);
         if !logging::set_rosout_sink(tx) {
             // Another node of this process forwards the logs already.

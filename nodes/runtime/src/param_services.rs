@@ -6,6 +6,7 @@
 //! mapping; these use the node's mapping, so `ros2 param` works on either RMW.
 
 use agent_driver_interfaces::rcl_interfaces::{msg as m, srv};
+use agent_driver_interfaces::topics;
 
 use crate::{
     error::NodeError,
@@ -229,7 +230,7 @@ pub(crate) fn start(node: &RosNode) -> Result<(), NodeError> {
     };
     // Raw, so that this task does not keep the node alive.
     let events = node
-        .publisher::<m::ParameterEvent>("/parameter_events", qos::parameter_events())?
+        .publisher::<m::ParameterEvent>(topics::PARAMETER_EVENTS, qos::parameter_events())?
         .into_raw();
     let params = node.params().clone();
     let fqn = node.fully_qualified_name();

@@ -30,6 +30,7 @@ pub mod rng;
 pub mod scenes;
 pub mod sim;
 
+use agent_driver_interfaces::topics;
 use std::path::PathBuf;
 
 use agent_driver_bag::{BagWriter, Qos, WriterOptions};
@@ -346,23 +347,17 @@ pub fn generate(args: &GenerateArgs) -> Result<Summary, ScenarioError> {
     };
     let mut bag = BagWriter::create(&args.out, WriterOptions::default())?;
     let q = [Qos::reliable(10)];
-    let t_odom = bag.add_typed_topic::<Odometry>("/localization/kinematic_state", &q)?;
-    let t_acc =
-        bag.add_typed_topic::<AccelWithCovarianceStamped>("/localization/acceleration", &q)?;
-    let t_goal = bag.add_typed_topic::<MissionGoal>("/planning/mission_goal", &q)?;
-    let t_det = bag.add_typed_topic::<DetectedObjects>(
-        "/perception/object_recognition/detection/objects",
-        &q,
-    )?;
-    let t_pred =
-        bag.add_typed_topic::<PredictedObjects>("/perception/object_recognition/objects", &q)?;
-    let t_occ = bag.add_typed_topic::<OccupancyForecast>("/perception/occupancy/forecast", &q)?;
-    let t_bev = bag.add_typed_topic::<BevMap>("/perception/map/bev", &q)?;
-    let t_fut = bag.add_typed_topic::<Path>("/ground_truth/ego_future", &q)?;
-    let t_gtv = bag.add_typed_topic::<OccupancyForecast>("/ground_truth/occupancy/vehicles", &q)?;
-    let t_gtp =
-        bag.add_typed_topic::<OccupancyForecast>("/ground_truth/occupancy/pedestrians", &q)?;
-    let t_scene = bag.add_typed_topic::<SceneFrame>("/agent_driver/scene", &q)?;
+    let t_odom = bag.add_typed_topic::<Odometry>(topics::ODOMETRY, &q)?;
+    let t_acc = bag.add_typed_topic::<AccelWithCovarianceStamped>(topics::ACCELERATION, &q)?;
+    let t_goal = bag.add_typed_topic::<MissionGoal>(topics::MISSION_GOAL, &q)?;
+    let t_det = bag.add_typed_topic::<DetectedObjects>(topics::DETECTIONS, &q)?;
+    let t_pred = bag.add_typed_topic::<PredictedObjects>(topics::PREDICTIONS, &q)?;
+    let t_occ = bag.add_typed_topic::<OccupancyForecast>(topics::OCCUPANCY, &q)?;
+    let t_bev = bag.add_typed_topic::<BevMap>(topics::BEV_MAP, &q)?;
+    let t_fut = bag.add_typed_topic::<Path>(topics::GT_EGO_FUTURE, &q)?;
+    let t_gtv = bag.add_typed_topic::<OccupancyForecast>(topics::GT_VEHICLES, &q)?;
+    let t_gtp = bag.add_typed_topic::<OccupancyForecast>(topics::GT_PEDESTRIANS, &q)?;
+    let t_scene = bag.add_typed_topic::<SceneFrame>(topics::SCENE, &q)?;
 
     let mut manifest: Vec<FrameTruth> = Vec::new();
     let mut summary = Summary {

@@ -1,6 +1,7 @@
 //! `tool_server` executable: keeps a ring of the world topics' frames and serves
 //! `/agent_driver/call_tool` and `/agent_driver/list_tools`.
 
+use agent_driver_interfaces::topics;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -185,31 +186,31 @@ async fn main() -> anyhow::Result<()> {
 
     spawn_sub::<WorldDetections>(
         &node,
-        "/agent_driver/world/detections",
+        topics::WORLD_DETECTIONS,
         shared.clone(),
         FrameRing::insert_detections,
     )?;
     spawn_sub::<WorldPredictions>(
         &node,
-        "/agent_driver/world/predictions",
+        topics::WORLD_PREDICTIONS,
         shared.clone(),
         FrameRing::insert_predictions,
     )?;
     spawn_sub::<WorldOccupancy>(
         &node,
-        "/agent_driver/world/occupancy",
+        topics::WORLD_OCCUPANCY,
         shared.clone(),
         FrameRing::insert_occupancy,
     )?;
     spawn_sub::<WorldMap>(
         &node,
-        "/agent_driver/world/map",
+        topics::WORLD_MAP,
         shared.clone(),
         FrameRing::insert_map,
     )?;
 
-    let call_server = node.service_server::<CallTool>("/agent_driver/call_tool")?;
-    let list_server = node.service_server::<ListTools>("/agent_driver/list_tools")?;
+    let call_server = node.service_server::<CallTool>(topics::CALL_TOOL)?;
+    let list_server = node.service_server::<ListTools>(topics::LIST_TOOLS)?;
     {
         let node = node.clone();
         let registry = registry.clone();
