@@ -2,6 +2,9 @@
 //! `agent_driver_msgs/WorldDetections` in base_link, with per-frame integer ids (the order
 //! of the kept objects), short class names, and bad objects dropped with a counted reason.
 
+pub mod params;
+pub use params::DetectionAdapterParams;
+
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 

@@ -1,7 +1,6 @@
 //! `detection_adapter` executable: DetectedObjects (+ the odometry of each message's
 //! stamp for world-frame input) -> `/agent_driver/world/detections`, dropped items counted on `/diagnostics`.
 
-use agent_driver_interfaces::topics;
 use std::time::{Duration, Instant};
 
 use agent_driver_detection_adapter::{normalise, DetectionAdapterParams, EgoPose, PoseGate};

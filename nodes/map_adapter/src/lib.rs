@@ -2,6 +2,9 @@
 //! layers drivable, lane_divider, ped_crossing and boundary; a missing layer is reported
 //! in `missing_layers`, never invented; bad layers are dropped with a counted reason.
 
+pub mod params;
+pub use params::MapAdapterParams;
+
 use std::collections::BTreeMap;
 
 use agent_driver_interfaces::agent_driver_msgs::msg::{BevMap, WorldMap};

@@ -2,6 +2,9 @@
 //! `agent_driver_msgs/WorldOccupancy`, keeping `header.stamp`, dropping bad frames with a
 //! counted reason.
 
+pub mod params;
+pub use params::OccupancyAdapterParams;
+
 use std::collections::BTreeMap;
 
 use agent_driver_interfaces::agent_driver_msgs::msg::{OccupancyForecast, WorldOccupancy};

@@ -4,6 +4,9 @@
 //! rule as detection_adapter, so the two agree when the perception node lists objects in
 //! the same order.
 
+pub mod params;
+pub use params::PredictionAdapterParams;
+
 use std::collections::BTreeMap;
 
 use agent_driver_interfaces::agent_driver_msgs::msg::{
