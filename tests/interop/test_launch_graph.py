@@ -1,8 +1,8 @@
 """`agent_driver launch` seen from real ROS 2 Jazzy rclpy, whatever starts first.
 
-Three launches of the seven nodes; each is watched by three fresh rclpy processes
-(peers/graph_watcher.py, Fast DDS): one started 1 s before the launcher, one within
-0.5 s of it, one 1 s after the graph is ready (peers/launch_graph.py defines readiness).
+Three launches of the seven nodes; each is watched by six fresh rclpy processes
+(peers/graph_watcher.py, Fast DDS): two started 1 s before the launcher, two within
+0.5 s of it, two 1 s after the graph is ready (peers/launch_graph.py defines readiness).
 Every watcher must see, within 5 s of the later of its own start and the graph's
 readiness, all seven node names, each node's topics (publishers and subscriptions) and
 services attributed to that node, its six parameter services, and an answer to
@@ -28,6 +28,8 @@ from peers.launch_graph import NODES, ORDERS, run_launch
 
 LAUNCHES = 3
 DEADLINE_S = 5.0
+# fresh rclpy watchers per start order and launch: 6 per launch, 18 in all
+PER_ORDER = 2
 
 
 def bin_dir(repo_root: Path) -> Path:
@@ -40,12 +42,12 @@ def test_rclpy_sees_the_whole_launched_graph_whatever_starts_first(launch, ros_d
     bins = bin_dir(repo_root)
     for exe in ["agent_driver", *NODES]:
         assert (bins / exe).is_file(), f"{bins / exe} not built"
-    result = run_launch(bins=bins, work=tmp_path, domain_id=ros_domain_id, per_order=1)
+    result = run_launch(bins=bins, work=tmp_path, domain_id=ros_domain_id, per_order=PER_ORDER)
     with capsys.disabled():
         print(f"\nlaunch {launch}: " + ", ".join(
             f"{w.order} {'never' if w.latency is None else f'{w.latency:+.2f} s'}" for w in result.watchers))
     assert result.ready is not None, f"the graph never got ready:\n{result.launcher_output[-4000:]}"
-    assert sorted(w.order for w in result.watchers) == sorted(ORDERS)
+    assert sorted(w.order for w in result.watchers) == sorted(ORDERS * PER_ORDER)
     late = [w for w in result.watchers if w.latency is None or w.latency > DEADLINE_S]
     assert not late, (f"watchers that did not see the whole graph within {DEADLINE_S} s:\n"
                       + result.describe())
