@@ -26,6 +26,7 @@ use serde::{de::DeserializeOwned, Serialize};
 
 pub mod dynamic;
 pub mod sample;
+pub mod sync;
 pub mod time;
 pub mod topics;
 

@@ -2,6 +2,7 @@
 //! options and the `-p` rules made of them, the experience store, the node graph started
 //! through `agent_driver launch`, supervised child processes and the progress bar.
 
+use agent_driver_interfaces::sync::LockExt;
 use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -309,12 +310,12 @@ pub fn run_logged(
     let err_log = log.clone();
     let err_thread = std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            let _ = writeln!(err_log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
+            let _ = writeln!(err_log.lock_or_recover(), "{line}");
         }
     });
     let stdout = child.stdout.take().context("child stdout")?;
     for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-        let _ = writeln!(log.lock().unwrap_or_else(|e| e.into_inner()), "{line}");
+        let _ = writeln!(log.lock_or_recover(), "{line}");
         on_line(&line);
     }
     let status = child
@@ -355,10 +356,9 @@ impl Progress {
         }
         let done = (self.done.fetch_add(n, Ordering::SeqCst) + n).min(self.total);
         self.first
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
+            .lock_or_recover()
             .get_or_insert_with(Instant::now);
-        let mut last = self.last_print.lock().unwrap_or_else(|e| e.into_inner());
+        let mut last = self.last_print.lock_or_recover();
         // a terminal gets a live bar; a log gets a line every few seconds
         let every = if self.tty {
             Duration::from_millis(100)
@@ -376,7 +376,7 @@ impl Progress {
         let width = 30;
         let filled = (done * width).checked_div(self.total).unwrap_or(width);
         let bar: String = "#".repeat(filled) + &"-".repeat(width - filled);
-        let since = *self.first.lock().unwrap_or_else(|e| e.into_inner());
+        let since = *self.first.lock_or_recover();
         let rate = since.map_or(0.0, |t| {
             done.saturating_sub(1) as f64 / t.elapsed().as_secs_f64().max(1e-9)
         });

@@ -12,6 +12,7 @@
 //! no orphans behind; run [`Supervisor::run`] on a thread that lives as long as it does
 //! (a current-thread runtime, or a multi-thread runtime's worker threads).
 
+use agent_driver_interfaces::sync::LockExt;
 use std::collections::VecDeque;
 use std::fmt;
 use std::os::unix::process::ExitStatusExt;
@@ -627,7 +628,7 @@ async fn pump(
             }
         }
         if let Some((tail, keep)) = &tail {
-            let mut tail = tail.lock().unwrap_or_else(|p| p.into_inner());
+            let mut tail = tail.lock_or_recover();
             if tail.len() == *keep {
                 tail.pop_front();
             }
@@ -758,7 +759,7 @@ async fn supervise(
                             // it open must not stall the report
                             let _ = tokio::time::timeout(Duration::from_secs(1), p).await;
                         }
-                        let stderr_tail = tail.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect();
+                        let stderr_tail = tail.lock_or_recover().iter().cloned().collect();
                         if spec.on_exit == ExitAction::Restart {
                             reporter.report(Event::Died {
                                 name: name.clone(),

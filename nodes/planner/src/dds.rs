@@ -3,6 +3,7 @@
 //! a failure a service is skipped for `retry_after`, so a dead service costs one
 //! timeout, not one per call.
 
+use agent_driver_interfaces::sync::LockExt;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -31,7 +32,7 @@ impl Breaker {
     }
 
     fn open(&self) -> Option<String> {
-        let g = self.failed.lock().unwrap_or_else(|p| p.into_inner());
+        let g = self.failed.lock_or_recover();
         match &*g {
             Some((t, why)) if t.elapsed() < self.retry_after => {
                 Some(format!("{why} (not retried for {:?})", self.retry_after))
@@ -41,7 +42,7 @@ impl Breaker {
     }
 
     fn record(&self, r: Result<(), String>) {
-        let mut g = self.failed.lock().unwrap_or_else(|p| p.into_inner());
+        let mut g = self.failed.lock_or_recover();
         *g = r.err().map(|why| (Instant::now(), why));
     }
 }

@@ -1,6 +1,7 @@
 //! Health on `/diagnostics` (`diagnostic_msgs/DiagnosticArray`): a status line plus
 //! named counters (dropped items, lost frames, fallbacks...) that any task can bump.
 
+use agent_driver_interfaces::sync::LockExt;
 use agent_driver_interfaces::topics;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -80,7 +81,7 @@ impl StatusBuilder {
 
     /// The counter `key` (created at zero on first use); it is reported in every status.
     pub fn counter(&self, key: &str) -> Counter {
-        let mut c = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let mut c = self.counters.lock_or_recover();
         if let Some((_, counter)) = c.iter().find(|(k, _)| k == key) {
             return counter.clone();
         }
@@ -96,7 +97,7 @@ impl StatusBuilder {
         message: &str,
         extra: &[(&str, String)],
     ) -> DiagnosticStatus {
-        let counters = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let counters = self.counters.lock_or_recover();
         let values = counters
             .iter()
             .map(|(k, c)| KeyValue {

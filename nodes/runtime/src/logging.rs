@@ -6,6 +6,7 @@
 //! into `tracing` and kept at `warn` unless asked otherwise, since they are chatty at
 //! `info`.
 
+use agent_driver_interfaces::sync::LockExt;
 use std::fmt::Write as _;
 use std::sync::{Mutex, OnceLock};
 
@@ -111,7 +112,7 @@ fn sink() -> &'static Mutex<Option<Sink>> {
 /// Registers where `/rosout` records go (the first node of the process wins).
 /// Returns whether this call registered it.
 pub(crate) fn set_rosout_sink(tx: Sink) -> bool {
-    let mut s = sink().lock().unwrap_or_else(|p| p.into_inner());
+    let mut s = sink().lock_or_recover();
     match &*s {
         Some(old) if !old.is_closed() => false,
         _ => {
@@ -163,7 +164,7 @@ impl<S: Subscriber> Layer<S> for RosoutLayer {
         if EXTERNAL_TARGETS.iter().any(|t| target.starts_with(t)) {
             return;
         }
-        let guard = sink().lock().unwrap_or_else(|p| p.into_inner());
+        let guard = sink().lock_or_recover();
         let Some(tx) = guard.as_ref() else { return };
         let mut v = MessageVisitor(String::new());
         event.record(&mut v);

@@ -2,6 +2,7 @@
 //! environment, with typed publishers, subscriptions, service servers and clients whose
 //! names go through remapping.
 
+use agent_driver_interfaces::sync::LockExt;
 use agent_driver_interfaces::topics;
 use std::collections::HashSet;
 use std::future::Future;
@@ -311,7 +312,7 @@ impl RosNode {
 
     fn lock(&self) -> MutexGuard<'_, ros2_client::Node> {
         // The ros2-client node stays consistent even if a holder panicked.
-        self.inner.node.lock().unwrap_or_else(|p| p.into_inner())
+        self.inner.node.lock_or_recover()
     }
 
     /// The base name after remapping.
@@ -533,10 +534,7 @@ impl RosNode {
         let participant = self.participant();
         let (request_topic, reply_topic) = dds_service_topics(&service);
         let key = (participant.guid().to_bytes(), request_topic);
-        local_servers()
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(key.clone());
+        local_servers().lock_or_recover().insert(key.clone());
         Ok(RosServiceServer {
             inner,
             service,
@@ -903,10 +901,7 @@ pub struct RosServiceServer<S: RosService> {
 
 impl<S: RosService> Drop for RosServiceServer<S> {
     fn drop(&mut self) {
-        local_servers()
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .remove(&self.local_key);
+        local_servers().lock_or_recover().remove(&self.local_key);
     }
 }
 
@@ -1011,8 +1006,7 @@ impl<S: RosService> RosServiceClient<S> {
     pub fn is_available(&self) -> bool {
         let dp = &self.participant;
         let local = local_servers()
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
+            .lock_or_recover()
             .contains(&(dp.guid().to_bytes(), self.request_topic.clone()));
         let available = local
             || (dp
@@ -1024,10 +1018,7 @@ impl<S: RosService> RosServiceClient<S> {
                     .iter()
                     .any(|w| w.publication_topic_data.topic_name == self.reply_topic));
         if available {
-            let mut since = self
-                .available_since
-                .lock()
-                .unwrap_or_else(|p| p.into_inner());
+            let mut since = self.available_since.lock_or_recover();
             since.get_or_insert_with(tokio::time::Instant::now);
         }
         available
@@ -1061,11 +1052,7 @@ impl<S: RosService> RosServiceClient<S> {
                 waited: timeout,
             });
         }
-        let since = self
-            .available_since
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .unwrap_or(start);
+        let since = self.available_since.lock_or_recover().unwrap_or(start);
         let settle_until = since + FIRST_CALL_SETTLE;
         let call = async {
             tokio::time::sleep_until(settle_until).await;

@@ -21,6 +21,7 @@
 //! assert!(params.set("alpha", ParamValue::Double(2.0)).unwrap_err().to_string().contains("alpha"));
 //! ```
 
+use agent_driver_interfaces::sync::RwLockExt;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::sync::{Arc, RwLock};
@@ -824,11 +825,11 @@ impl Params {
     fn read(&self) -> std::sync::RwLockReadGuard<'_, BTreeMap<String, Entry>> {
         // A panic while holding the lock cannot leave an entry half-written, so the data
         // behind a poisoned lock is still consistent.
-        self.entries.read().unwrap_or_else(|p| p.into_inner())
+        self.entries.read_or_recover()
     }
 
     fn write(&self) -> std::sync::RwLockWriteGuard<'_, BTreeMap<String, Entry>> {
-        self.entries.write().unwrap_or_else(|p| p.into_inner())
+        self.entries.write_or_recover()
     }
 
     /// The value of `name` as `T` (`get::<f64>("alpha")`).

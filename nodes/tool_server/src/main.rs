@@ -1,6 +1,7 @@
 //! `tool_server` executable: keeps a ring of the world topics' frames and serves
 //! `/agent_driver/call_tool` and `/agent_driver/list_tools`.
 
+use agent_driver_interfaces::sync::LockExt;
 use agent_driver_interfaces::topics;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -12,13 +13,12 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{
     CallTool, CallToolRequest, CallToolResponse, ListTools,
 };
 use agent_driver_interfaces::RosMessage;
-use agent_driver_runtime::{qos, ParamSchema, ParamSpec, RosNode};
+use agent_driver_runtime::{params, qos, ParamSchema, RosNode};
 use agent_driver_tool_server::{
     handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing, Lookup,
+    ToolServerParams,
 };
-use agent_driver_tools::params::RangeFilter;
-use agent_driver_tools::textframe::TextFrame;
-use agent_driver_tools::{ToolParams, ToolRegistry};
+use agent_driver_tools::ToolRegistry;
 use anyhow::Context as _;
 use tokio::sync::Notify;
 
@@ -31,7 +31,7 @@ struct Shared {
 
 impl Shared {
     fn lock(&self) -> std::sync::MutexGuard<'_, FrameRing> {
-        self.ring.lock().unwrap_or_else(|p| p.into_inner())
+        self.ring.lock_or_recover()
     }
 }
 
@@ -116,73 +116,20 @@ fn fixed_mmap_threshold() {
 async fn main() -> anyhow::Result<()> {
     fixed_mmap_threshold();
     let node = RosNode::builder("tool_server")
-        .schema(
-            ParamSchema::new()
-                .param(ParamSpec::new("text_frame", "paper").one_of(&["paper", "rep103"]))
-                .param(
-                    ParamSpec::new("ring_size", 20_i64)
-                        .range_i64(1, 200)
-                        .description("stamps held (the oldest is evicted first)"),
-                )
-                .param(
-                    ParamSpec::new("ring_max_mb", 100_i64)
-                        .range_i64(1, 4096)
-                        .description("bound on the held frames' data, MiB (oldest evicted)"),
-                )
-                .param(
-                    ParamSpec::new("frame_wait_ms", 200_i64)
-                        .range_i64(0, 5000)
-                        .description("how long a call waits for its frame's parts to arrive"),
-                )
-                .param(ParamSpec::new("leading_half_width", 3.0).range_f64(0.1, 50.0))
-                .param(ParamSpec::new("leading_length", 10.0).range_f64(0.5, 200.0))
-                .param(ParamSpec::new("front_half_width", 5.0).range_f64(0.1, 50.0))
-                .param(ParamSpec::new("front_length", 20.0).range_f64(0.5, 200.0))
-                .param(
-                    ParamSpec::new("range_filter", "any_waypoint")
-                        .one_of(&["any_waypoint", "current_position"]),
-                )
-                .param(ParamSpec::new("surrounding_half_size", 10.0).range_f64(0.5, 100.0))
-                .param(ParamSpec::new("grid_offset_cells", 0.0).range_f64(0.0, 0.99))
-                .param(ParamSpec::new("max_locations", 50_i64).range_i64(1, 1000))
-                .param(ParamSpec::new("collision_safety_margin", 1.0).range_f64(0.0, 10.0))
-                .param(ParamSpec::new("collision_require_both", false)),
-        )
+        .schema(ParamSchema::of::<ToolServerParams>()?)
         .build()
         .context("cannot start tool_server")?;
-    let frame: String = node.param("text_frame")?;
-    let range_filter: String = node.param("range_filter")?;
-    let mut params = ToolParams {
-        text_frame: TextFrame::parse(&frame).unwrap_or_default(),
-        leading_half_width: node.param("leading_half_width")?,
-        leading_length: node.param("leading_length")?,
-        front_half_width: node.param("front_half_width")?,
-        front_length: node.param("front_length")?,
-        range_filter: if range_filter == "current_position" {
-            RangeFilter::CurrentPosition
-        } else {
-            RangeFilter::AnyWaypoint
-        },
-        surrounding_half_size: node.param("surrounding_half_size")?,
-        grid_offset_cells: node.param("grid_offset_cells")?,
-        max_locations: node.param::<i64>("max_locations")? as usize,
-        ..ToolParams::default()
-    };
-    params.collision.safety_margin = node.param("collision_safety_margin")?;
-    params.collision.require_both = node.param("collision_require_both")?;
-    params
-        .validate()
-        .map_err(anyhow::Error::msg)
-        .context("bad tool parameters")?;
-    let registry = Arc::new(ToolRegistry::new(params));
+    // ToolParams::validate ran in params::config (ToolServerParams::check).
+    let cfg: ToolServerParams = params::config(node.params())?;
+    let registry = Arc::new(ToolRegistry::new(cfg.tools));
     let shared = Shared {
         ring: Arc::new(Mutex::new(FrameRing::new(
-            node.param::<i64>("ring_size")? as usize,
-            (node.param::<i64>("ring_max_mb")? as usize) << 20,
+            cfg.ring_size,
+            cfg.ring_max_mb << 20,
         ))),
         arrived: Arc::new(Notify::new()),
     };
-    let wait = Duration::from_millis(node.param::<i64>("frame_wait_ms")? as u64);
+    let wait = Duration::from_millis(cfg.frame_wait_ms);
 
     spawn_sub::<WorldDetections>(
         &node,
