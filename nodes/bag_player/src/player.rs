@@ -15,7 +15,7 @@ use agent_driver_runtime::{qos, RosNode, RosPublisher, RosSubscription};
 use tokio::sync::{mpsc, Mutex};
 
 use crate::raw::{RawEndpoints, RawPublisher};
-use crate::schedule::{self, Keyframe, PlayMessage, Selection, Stamp};
+use crate::schedule::{self, PlayGroup, PlayMessage, Selection, Stamp};
 
 /// Everything the player needs to know (see [`crate::cli::PlayerArgs`] for the meaning).
 #[derive(Debug, Clone)]
@@ -326,7 +326,7 @@ struct Run<'a> {
 
 impl Run<'_> {
     /// One pass over the bag; true when interrupted.
-    async fn play_once(&mut self, list: &[PlayMessage], frames: &[Keyframe]) -> bool {
+    async fn play_once(&mut self, list: &[PlayMessage], frames: &[PlayGroup]) -> bool {
         let Some(first) = frames.first() else {
             return false;
         };

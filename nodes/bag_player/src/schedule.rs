@@ -60,9 +60,10 @@ pub struct PlayMessage {
     pub data: Bytes,
 }
 
-/// Consecutive messages that share a log time (within a tolerance): one keyframe.
+/// Consecutive messages that share a log time (within a tolerance), played as one step
+/// (one keyframe in a scenario bag; the planner's `sync::Keyframe` is what it becomes).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Keyframe {
+pub struct PlayGroup {
     /// Log time of its first message.
     pub log_time: u64,
     /// Its messages, as a range of the message list.
@@ -124,15 +125,15 @@ pub fn keyframes(
     messages: &[PlayMessage],
     tolerance: Duration,
     lockstep_topic: Option<usize>,
-) -> Vec<Keyframe> {
+) -> Vec<PlayGroup> {
     let tol = u64::try_from(tolerance.as_nanos()).unwrap_or(u64::MAX);
-    let mut out: Vec<Keyframe> = Vec::new();
+    let mut out: Vec<PlayGroup> = Vec::new();
     for (i, m) in messages.iter().enumerate() {
         let joins = out
             .last()
             .is_some_and(|k| m.log_time.saturating_sub(k.log_time) <= tol);
         if !joins {
-            out.push(Keyframe {
+            out.push(PlayGroup {
                 log_time: m.log_time,
                 messages: i..i,
                 lockstep_stamp: None,

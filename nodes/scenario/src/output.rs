@@ -106,9 +106,10 @@ pub struct FrameTruth {
     pub n_false_positive: usize,
 }
 
-/// The messages of one keyframe, in the bag contract's order.
+/// The messages the generator writes for one keyframe, in the bag contract's order (what
+/// the graph assembles into a planner `sync::Keyframe`, plus the ground truth).
 #[derive(Debug, Clone)]
-pub struct Keyframe {
+pub struct KeyframeMessages {
     /// /localization/kinematic_state
     pub odom: Odometry,
     /// /localization/acceleration
@@ -221,7 +222,7 @@ pub struct KeyframeInput<'a> {
 }
 
 /// Builds the messages of one keyframe.
-pub fn keyframe(input: KeyframeInput<'_>) -> Keyframe {
+pub fn keyframe(input: KeyframeInput<'_>) -> KeyframeMessages {
     let KeyframeInput {
         scene,
         states,
@@ -571,7 +572,7 @@ pub fn keyframe(input: KeyframeInput<'_>) -> Keyframe {
         n_detected: dets.len(),
         n_false_positive: n_fp,
     };
-    Keyframe {
+    KeyframeMessages {
         odom,
         accel,
         goal,
