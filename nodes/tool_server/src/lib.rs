@@ -2,6 +2,9 @@
 //! message converted once on arrival (not per call), which parts a function needs, and
 //! the CallTool / ListTools handling with error texts the LLM can act on.
 
+pub mod params;
+pub use params::ToolServerParams;
+
 use std::collections::BTreeMap;
 use std::sync::Arc;
 

@@ -15,8 +15,8 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{
 use agent_driver_interfaces::RosMessage;
 use agent_driver_runtime::{params, qos, ParamSchema, RosNode};
 use agent_driver_tool_server::{
-    handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing, Lookup,
-    ToolServerParams,
+    handle_call, handle_list, parts_needed, request_error, stamp_key, stamp_text, FrameRing,
+    Lookup, ToolServerParams,
 };
 use agent_driver_tools::ToolRegistry;
 use anyhow::Context as _;

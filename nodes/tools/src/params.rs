@@ -2,6 +2,7 @@
 //! reference code differs, the reference value is named in the field's doc (and in
 //! `docs/tools.md`).
 
+use agent_driver_params::{doc, Doc};
 use serde::{Deserialize, Serialize};
 
 use crate::textframe::TextFrame;
@@ -135,6 +136,45 @@ impl Default for ToolParams {
 }
 
 impl ToolParams {
+    /// Description, range or choices of every field, keyed by its parameter name (the
+    /// dotted serde name): with `Default` the one source of the tool parameters that
+    /// `tool_server` declares (see `agent_driver_params`). Ranges are those a node
+    /// enforces on start-up and `ros2 param set`; [`ToolParams::validate`] checks the rest.
+    pub fn docs() -> Vec<Doc> {
+        vec![
+            doc("text_frame", "convention of coordinates in arguments, text and JSON results: paper (x right, y forward) or rep103 (x forward, y left); must match the planner's")
+                .one_of(&["paper", "rep103"]),
+            doc("leading_half_width", "leading window: |lateral| < this, metres (reference 3.0)").range_f64(0.1, 50.0),
+            doc("leading_length", "leading window: 0 <= forward < this, metres (reference 10.0)").range_f64(0.5, 200.0),
+            doc("front_half_width", "front window: |lateral| < this, metres (paper \"10m*20m\", reference 5.0)").range_f64(0.1, 50.0),
+            doc("front_length", "front window: 0 <= forward < this, metres (reference 20.0)").range_f64(0.5, 200.0),
+            doc("surrounding_half_size", "surrounding window: |lateral| and |forward| < this, metres (paper \"20m*20m\" = 10.0; reference code 20.0)").range_f64(0.5, 100.0),
+            doc("range_filter", "selection of get_future_trajectories_in_range: any_waypoint (the paper) or current_position (the reference code)")
+                .one_of(&["any_waypoint", "current_position"]),
+            doc("prediction_steps", "future waypoints printed per object (reference 6 = 3 s)").range_i64(1, 1000),
+            doc("prediction_dt", "seconds between printed future waypoints (reference 0.5); > 0"),
+            doc("grid_offset_cells", "added to fractional cell indices before flooring: 0 geometric, 0.5 the reference code's one-cell offset").range_f64(0.0, 0.99),
+            doc("drivable_threshold", "drivable above this probability, in [0, 1)"),
+            doc("lane_threshold", "a lane layer (divider, crossing, boundary) is present above this probability, in [0, 1)"),
+            doc("lane_window_back", "shoulder / divider search band starts this far behind the location, metres (reference 2.5); >= 0"),
+            doc("lane_window_front", "... and ends this far ahead, metres (reference 2.0); >= 0"),
+            doc("lane_search_max", "largest lateral search distance for shoulders and dividers, metres; > 0"),
+            doc("coordinate_limit", "coordinates in arguments must lie in [-limit, limit], metres; > 0"),
+            doc("max_locations", "locations (or trajectory points) per call at most").range_i64(1, 1000),
+            doc("max_object_ids", "object ids per call at most").range_i64(1, 1000),
+            doc("occupancy_max_timestep", "occupancy timesteps the schema offers: 0..=this (reference 4: 0, 0.5 ... 2.0 s)"),
+            doc("collision.ego_length", "ego box length, metres (reference 4.084); > 0"),
+            doc("collision.ego_width", "ego box width, metres (reference 1.85); > 0"),
+            doc("collision.safety_margin", "a waypoint collides when an occupied cell or an object box is closer to the ego box than this, metres (reference: 1.0 single-frame, 0.0 batch)").range_f64(0.0, 10.0),
+            doc("collision.ego_centre_forward_offset", "ego box centre shifted this far forward of the waypoint, metres (reference occupancy check 0.5)"),
+            doc("collision.box_follows_heading", "turn the ego box along the trajectory (reference: axis-aligned, false)"),
+            doc("collision.require_both", "flag a waypoint only when occupancy AND an object collide (reference true); the default flags either"),
+            doc("collision.hold_last_occupancy", "beyond the forecast horizon, use the last occupancy frame (reference true)"),
+            doc("collision.occupied_threshold", "occupancy above this probability counts as occupied (reference 0.1), in [0, 1)"),
+            doc("collision.waypoint_dt", "seconds between planned waypoints (waypoint i is at (i+1) * dt); > 0"),
+        ]
+    }
+
     /// Checks that every value is usable, naming the first bad one.
     pub fn validate(&self) -> Result<(), String> {
         let positive = [
