@@ -1,15 +1,18 @@
-"""Cyclone DDS finds nothing malformed in what our nodes send.
+"""Cyclone DDS finds nothing malformed in what our nodes send, and their discovery
+samples carry source timestamps.
 
 The preemptive ACKNACK of launch_scripts/patches/rustdds-0.15.1-preemptive-acknack.patch
 uses bitmapBase 0 only towards eProsima (Fast DDS) peers, which answer it at once only
 in that form; RTPS requires bitmapBase >= 1, and Cyclone drops base 0 and logs
 "malformed packet received from vendor 1.18" (vendor 1.18 = RustDDS). Here Python
-`cyclonedds` runs with its tracing on (malformed, warning, error and discovery
-categories) into a file, while graph_probe (RMW_IMPLEMENTATION=rmw_cyclonedds_cpp)
+`cyclonedds` runs with its full tracing on (category `trace`) into a file, while graph_probe (RMW_IMPLEMENTATION=rmw_cyclonedds_cpp)
 discovers it, matches its endpoints (every reliable reader of graph_probe sends a
 preemptive ACKNACK to the matching Cyclone writer: SEDP's built-in ones and the service
 request reader) and answers service calls. The trace must show the RustDDS participant
-discovered, and no malformed packet. As a control that the trace would show one, the
+discovered, and no malformed packet; and every DATA of a RustDDS built-in discovery
+writer (SPDP, SEDP, participant message) must follow an INFO_TS in its message
+(launch_scripts/patches/rustdds-0.15.1-discovery-timestamps.patch; without it Fast DDS
+lost early discovery samples, docs/interop.md). As a control that the trace would show one, the
 test then sends Cyclone one ACKNACK with bitmapBase 0 itself (vendor 1.18, over UDP to
 the domain's metatraffic unicast ports) and requires Cyclone to report it.
 """
@@ -38,7 +41,7 @@ TRACED_XML = """<?xml version="1.0" encoding="UTF-8"?>
       <Peers><Peer address="127.0.0.1"/></Peers>
     </Discovery>
     <Tracing>
-      <Category>malformed,warning,error,discovery</Category>
+      <Category>trace</Category>
       <OutputFile>{trace}</OutputFile>
     </Tracing>
   </Domain>
@@ -58,7 +61,7 @@ def traced_dp(ros_domain_id, tmp_path, monkeypatch):
     participant.__del__()
 
 
-def test_cyclone_logs_no_malformed_packet_from_rustdds(traced_dp, ros_domain_id, tmp_path):
+def test_cyclone_sees_wellformed_timestamped_traffic_from_rustdds(traced_dp, ros_domain_id, tmp_path):
     dp, trace = traced_dp
     with GraphProbe((), domain_id=ros_domain_id, rmw="rmw_cyclonedds_cpp", log_dir=tmp_path) as probe:
         probe.wait_for("ready", timeout=20)
@@ -81,11 +84,38 @@ def test_cyclone_logs_no_malformed_packet_from_rustdds(traced_dp, ros_domain_id,
     assert re.search(r"SPDP ST0 112[0-9a-f]{4}:", text), f"trace shows no RustDDS participant:\n{text[-3000:]}"
     malformed = [line for line in text.splitlines() if "malformed" in line.lower()]
     assert not malformed, "Cyclone found malformed packets:\n" + "\n".join(malformed[:20])
+    stamped, unstamped = discovery_data_timestamps(text)
+    assert not unstamped, "RustDDS discovery DATA without INFO_TS:\n" + "\n".join(unstamped[:20])
+    assert stamped >= 4, f"only {stamped} RustDDS discovery DATA submessages in the trace"
 
     # control: the base-0 ACKNACK the old patch sent to everyone is reported
     send_base0_acknack(dp, ros_domain_id)
     wait_until(lambda: "malformed" in trace.read_text(errors="replace").lower(), 5,
                "Cyclone to report the control ACKNACK with bitmapBase 0 as malformed")
+
+
+# Cyclone's receive trace: one HDR line per message, then one line per submessage.
+HDR = re.compile(r"recv: HDR\(\S+ vendor (\d+\.\d+)\)")
+INFOTS = re.compile(r"recv: INFOTS\((?!invalid)")
+# DATA from a built-in writer: entity kind c2 (keyed built-in writer)
+BUILTIN_DATA = re.compile(r"recv: DATA\([0-9a-f]+:[0-9a-f]+:[0-9a-f]+:[0-9a-f]*c2 ->")
+
+
+def discovery_data_timestamps(text):
+    """(number of stamped, list of unstamped) built-in DATA submessages from vendor 1.18."""
+    stamped, unstamped = 0, []
+    vendor, has_ts = None, False
+    for line in text.splitlines():
+        if (m := HDR.search(line)) is not None:
+            vendor, has_ts = m.group(1), False
+        elif "recv: INFOTS(" in line:
+            has_ts = INFOTS.search(line) is not None
+        elif vendor == "1.18" and BUILTIN_DATA.search(line):
+            if has_ts:
+                stamped += 1
+            else:
+                unstamped.append(line)
+    return stamped, unstamped
 
 
 def send_base0_acknack(dp, domain_id):
