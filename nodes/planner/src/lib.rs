@@ -23,6 +23,7 @@ pub mod config;
 pub mod ego;
 pub mod embedded;
 pub mod finetune;
+pub mod frames;
 pub mod motion;
 pub mod openai;
 pub mod output;

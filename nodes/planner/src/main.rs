@@ -6,9 +6,8 @@
 
 mod dds;
 
+use agent_driver_interfaces::sync::LockExt;
 use agent_driver_interfaces::topics;
-use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -24,13 +23,16 @@ use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{
     plan_frame, ChainConfig, FrameInputs, Reasoner, Services, StageDeadlines, StageSwitches,
 };
-use agent_driver_planner::ego::{EgoState, EgoTracker, Goal, OdomSample};
+use agent_driver_planner::ego::{EgoTracker, OdomSample};
 use agent_driver_planner::embedded::EmbeddedParams;
+use agent_driver_planner::frames::{
+    ego_or_standstill, GoalCarry, KeyframeQueue, Pushed, QueuePolicy,
+};
 use agent_driver_planner::motion::MotionLimits;
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output;
 use agent_driver_planner::reflect::ReflectionParams;
-use agent_driver_planner::sync::{stamp_ns, Assembler, Keyframe, Part};
+use agent_driver_planner::sync::{stamp_ns, Assembler, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
 use agent_driver_runtime::{llm_params, qos, ParamSchema, ParamSpec, RosNode};
 use agent_driver_tools::frame::Vec2;
@@ -194,56 +196,12 @@ fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
     })
 }
 
-/// Keyframes waiting for the worker.
-struct Queue {
-    /// Keyframes with the instant they were released by the assembler.
-    frames: Mutex<VecDeque<(Keyframe, Instant)>>,
-    wake: tokio::sync::Notify,
-    busy: AtomicBool,
-    skip: bool,
-    size: usize,
-    dropped: Counter,
-    skipped: Counter,
-}
-
-impl Queue {
-    fn push(&self, k: Keyframe) {
-        let mut q = self.frames.lock().unwrap_or_else(|p| p.into_inner());
-        if self.skip && (self.busy.load(Ordering::SeqCst) || !q.is_empty()) {
-            self.skipped.inc();
-            tracing::warn!(
-                "keyframe {}.{:09} skipped: planner busy (queue.policy skip)",
-                k.stamp.sec,
-                k.stamp.nanosec
-            );
-            return;
-        }
-        while q.len() >= self.size {
-            if let Some((old, _)) = q.pop_front() {
-                self.dropped.inc();
-                tracing::warn!(
-                    "keyframe {}.{:09} dropped: queue full ({} frames)",
-                    old.stamp.sec,
-                    old.stamp.nanosec,
-                    self.size
-                );
-            }
-        }
-        q.push_back((k, Instant::now()));
-        drop(q);
-        self.wake.notify_one();
+/// Counts what the queue did with a keyframe on `/diagnostics`.
+fn count_push(pushed: Pushed, dropped: &Counter, skipped: &Counter) {
+    match pushed {
+        Pushed::Queued { dropped: d } => dropped.add(d.len() as u64),
+        Pushed::Skipped => skipped.inc(),
     }
-
-    fn pop(&self) -> Option<(Keyframe, Instant)> {
-        self.frames
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .pop_front()
-    }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 #[tokio::main]
@@ -272,15 +230,13 @@ async fn main() -> anyhow::Result<()> {
     let partial = diagnostics.counter("partial_keyframes");
     let llm_calls = diagnostics.counter("llm_calls");
     let llm_invalid = diagnostics.counter("llm_invalid_outputs");
-    let queue = Arc::new(Queue {
-        frames: Mutex::new(VecDeque::new()),
-        wake: tokio::sync::Notify::new(),
-        busy: AtomicBool::new(false),
-        skip: node.param::<String>("queue.policy")? == "skip",
-        size: node.param::<i64>("queue.size")? as usize,
-        dropped: diagnostics.counter("dropped_queue_full"),
-        skipped: diagnostics.counter("skipped_busy"),
-    });
+    let dropped = diagnostics.counter("dropped_queue_full");
+    let skipped = diagnostics.counter("skipped_busy");
+    let policy: String = node.param("queue.policy")?;
+    let queue = Arc::new(KeyframeQueue::new(
+        QueuePolicy::parse(&policy).unwrap_or(QueuePolicy::Queue),
+        node.param::<i64>("queue.size")? as usize,
+    ));
 
     let tracker = Arc::new(Mutex::new(EgoTracker::new()));
     let assembler = Arc::new(Mutex::new(Assembler::new(
@@ -291,11 +247,12 @@ async fn main() -> anyhow::Result<()> {
     let insert = {
         let assembler = assembler.clone();
         let queue = queue.clone();
+        let (dropped, skipped) = (dropped.clone(), skipped.clone());
         let late = late.clone();
         let partial = partial.clone();
         move |part: Part| {
             let ready = {
-                let mut a = lock(&assembler);
+                let mut a = assembler.lock_or_recover();
                 if !a.insert(part, Instant::now()) {
                     late.inc();
                 }
@@ -305,7 +262,7 @@ async fn main() -> anyhow::Result<()> {
                 if !k.missing.is_empty() {
                     partial.inc();
                 }
-                queue.push(k);
+                count_push(queue.push(k), &dropped, &skipped);
             }
         }
     };
@@ -314,7 +271,7 @@ async fn main() -> anyhow::Result<()> {
         let insert = insert.clone();
         node.spawn_subscriber::<Odometry>(topics::ODOMETRY, qos::default(), move |m| {
             match OdomSample::from_msg(&m) {
-                Some(s) => lock(&tracker).observe(s),
+                Some(s) => tracker.lock_or_recover().observe(s),
                 None => {
                     tracing::warn!("odometry with non-finite values ignored for the history")
                 }
@@ -368,7 +325,9 @@ async fn main() -> anyhow::Result<()> {
                 let l = &m.accel.accel.linear;
                 let a = Vec2::new(l.x, l.y);
                 // noted before the keyframe can be released by it
-                lock(&tracker).note_acceleration(stamp_ns(&m.header.stamp), a);
+                tracker
+                    .lock_or_recover()
+                    .note_acceleration(stamp_ns(&m.header.stamp), a);
                 insert(Part::Acceleration(m.header.stamp.clone(), a));
             },
         )?;
@@ -376,24 +335,27 @@ async fn main() -> anyhow::Result<()> {
     {
         let tracker = tracker.clone();
         node.spawn_subscriber::<SceneFrame>(topics::SCENE, qos::default(), move |m| {
-            lock(&tracker).note_scene(stamp_ns(&m.header.stamp), &m.scene_token);
+            tracker
+                .lock_or_recover()
+                .note_scene(stamp_ns(&m.header.stamp), &m.scene_token);
         })?;
     }
     // timeouts of partial keyframes
     {
         let assembler = assembler.clone();
         let queue = queue.clone();
+        let (dropped, skipped) = (dropped.clone(), skipped.clone());
         let partial = partial.clone();
         let node = node.clone();
         tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(10));
             while node.until_shutdown(tick.tick()).await.is_some() {
-                let ready = lock(&assembler).poll(Instant::now());
+                let ready = assembler.lock_or_recover().poll(Instant::now());
                 for k in ready {
                     if !k.missing.is_empty() {
                         partial.inc();
                     }
-                    queue.push(k);
+                    count_push(queue.push(k), &dropped, &skipped);
                 }
             }
         });
@@ -432,18 +394,13 @@ async fn main() -> anyhow::Result<()> {
     }
     tracing::info!("planner ready (reasoner {})", reasoner.name());
 
-    let mut last_goal = Goal::Forward;
+    let mut goals = GoalCarry::new();
     loop {
-        let (k, released) = match queue.pop() {
-            Some(k) => k,
-            None => match node.until_shutdown(queue.wake.notified()).await {
-                Some(()) => continue,
-                None => break,
-            },
+        let Some((k, released)) = node.until_shutdown(queue.next()).await else {
+            break;
         };
-        queue.busy.store(true, Ordering::SeqCst);
-        let goal = k.goal.and_then(Goal::from_command).unwrap_or(last_goal);
-        last_goal = goal;
+        queue.set_busy(true);
+        let goal = goals.goal_for(k.goal);
         let mut notes: Vec<String> = Vec::new();
         if !k.missing.is_empty() {
             notes.push(format!(
@@ -454,23 +411,11 @@ async fn main() -> anyhow::Result<()> {
         for p in &k.problems {
             notes.push(format!("input: {p}"));
         }
-        let ego = lock(&tracker).ego_at(k.stamp_ns, goal);
-        let ego = match ego {
-            Some(e) => e,
-            None => {
-                notes.push("no odometry for this keyframe: planned from standstill".into());
-                EgoState::from_sample(
-                    &OdomSample {
-                        stamp_ns: k.stamp_ns,
-                        position: Vec2::default(),
-                        yaw: 0.0,
-                        velocity: Vec2::default(),
-                        yaw_rate: 0.0,
-                    },
-                    goal,
-                )
-            }
-        };
+        let tracked = tracker.lock_or_recover().ego_at(k.stamp_ns, goal);
+        let (ego, standstill) = ego_or_standstill(tracked, k.stamp_ns, goal);
+        if standstill {
+            notes.push("no odometry for this keyframe: planned from standstill".into());
+        }
         let local = LocalTools {
             registry: &registry,
             frame: &k.frame,
@@ -536,7 +481,7 @@ async fn main() -> anyhow::Result<()> {
                 tracing::warn!("{e}");
             }
         }
-        queue.busy.store(false, Ordering::SeqCst);
+        queue.set_busy(false);
     }
     Ok(())
 }
