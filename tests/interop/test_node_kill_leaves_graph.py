@@ -9,7 +9,7 @@ side: one with the defaults, one with a 4 s lease; both are SIGKILLed at once (n
 goodbye message, so only the lease can remove them). rclpy (Fast DDS) must drop the
 short-lease one within 4 s and the default one within 20 s (plus slack for a loaded
 machine), and not before half the default lease: the lease, not some other signal,
-removed it. A third RustDDS participant (graph_probe) that watched them must expire
+removed it. A third one, with an unparsable lease, reports it and uses the default. A third RustDDS participant (graph_probe) that watched them must expire
 them too: RustDDS's own lease handling of remote participants.
 """
 
@@ -42,6 +42,11 @@ def test_sigkilled_node_leaves_rclpy_graph_within_lease(rclpy_context, spawn, mo
                        env=dict(env, AGENT_DRIVER_SPDP_LEASE_S=str(SHORT_LEASE_S),
                                 RUST_LOG="info,rustdds::discovery=info"),
                        name="tool_server_short")
+    # a bad lease is reported and replaced by the default; the period is taken
+    odd_node = spawn([exe("tool_server"), "--ros-args", "-r", "__node:=tool_server_odd"],
+                     env=dict(env, AGENT_DRIVER_SPDP_LEASE_S="soon", AGENT_DRIVER_SPDP_PERIOD_S="1.5",
+                              RUST_LOG="info,rustdds::discovery=info"),
+                     name="tool_server_odd")
     # watches the two from RustDDS; rustdds's discovery_db logs each lease expiry
     watcher = spawn([exe("graph_probe")], env=dict(env, RUST_LOG="info,rustdds=info"), name="graph_probe")
 
@@ -63,6 +68,8 @@ def test_sigkilled_node_leaves_rclpy_graph_within_lease(rclpy_context, spawn, mo
         # the announced timing, as each node read it from its environment
         assert "SPDP: announcing every 3s with a lease of 20s" in default_node.output(), logs()
         assert "SPDP: announcing every 800ms with a lease of 4s" in short_node.output(), logs()
+        assert 'ignoring AGENT_DRIVER_SPDP_LEASE_S="soon"' in odd_node.output(), odd_node.output()[-2000:]
+        assert "SPDP: announcing every 1.5s with a lease of 20s" in odd_node.output(), odd_node.output()[-2000:]
         # let a few announcements pass, so that the watchers hold a fresh lease
         end = time.monotonic() + 4
         while time.monotonic() < end:
@@ -78,7 +85,7 @@ def test_sigkilled_node_leaves_rclpy_graph_within_lease(rclpy_context, spawn, mo
             for n in ("tool_server", "tool_server_short"):
                 if n not in gone and n not in now_names:
                     gone[n] = time.monotonic() - killed
-        assert "graph_probe" in names(), "the live node must stay"
+        assert {"graph_probe", "tool_server_odd"} <= names(), "the live nodes must stay"
         assert gone.get("tool_server_short", 1e9) <= SHORT_LEASE_S + SLACK_S, gone
         assert gone.get("tool_server", 1e9) <= DEFAULT_LEASE_S + SLACK_S, gone
         assert gone["tool_server"] >= DEFAULT_LEASE_S / 2, f"removed before its lease could end: {gone}"
