@@ -34,6 +34,7 @@
 
 pub mod build;
 pub mod commonsense;
+pub mod node_params;
 pub mod record;
 pub mod rerank;
 pub mod search;
@@ -43,6 +44,7 @@ pub mod synthetic;
 
 pub use build::{build_store, read_jsonl, BuildOptions, JsonlError};
 pub use commonsense::{Commonsense, CommonsenseError, RuleSet};
+pub use node_params::MemoryServiceParams;
 pub use record::{
     ExperienceKey, ExperienceRecord, RecordError, Waypoint, DEFAULT_HISTORY_DIM, EGO_DIM, GOAL_DIM,
     TRAJECTORY_LEN,

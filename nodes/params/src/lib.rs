@@ -524,9 +524,10 @@ impl Schema {
     }
 
     /// Checks `params/<node>.yaml` text against the schema: the node's section (`node:`
-    /// or `/node:`) must give every parameter, with its type and its default, except the
-    /// deliberate `overrides` (name, value the file must give); it must give nothing
-    /// else. Other sections are not looked at. Returns every difference.
+    /// or `/node:`) must give every parameter (path defaults may be left out), with its
+    /// type and its default, except the deliberate `overrides` (name, value the file
+    /// must give); it must give nothing else. Other sections are not looked at. Returns
+    /// every difference.
     pub fn check_yaml(&self, text: &str, overrides: &[(&str, Value)]) -> Result<(), Vec<String>> {
         let given = match section_values(text, &self.node) {
             Ok(g) => g,
@@ -535,7 +536,11 @@ impl Schema {
         let mut problems = Vec::new();
         for p in &self.params {
             let Some(v) = given.get(&p.name) else {
-                problems.push(format!("{}: missing (default {})", p.name, p.default));
+                // A path default is placed at start-up (share or state directory); a
+                // file that gave it would make it relative to the working directory.
+                if p.path.is_none() {
+                    problems.push(format!("{}: missing (default {})", p.name, p.default));
+                }
                 continue;
             };
             if !p.kind.accepts(v) {
