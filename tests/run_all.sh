@@ -78,6 +78,8 @@ step "cargo fmt --check" cargo fmt --all --check
 # [patch] rewrites the lock, which cargo_patched.sh restores afterwards.
 step "cargo clippy (stock RustDDS)" cargo clippy --workspace --all-targets --locked -q -- -D warnings
 step "build (patched RustDDS)" "$cargo_p" build --workspace --bins --examples -q
+# One source per parameter: the docs' tables and params/*.yaml against the config structs.
+step "params: docs tables and params/*.yaml match the schemas" "$AGENT_DRIVER_BIN_DIR/agent_driver" params-doc --check --root "$repo"
 step "cargo test (unit, no DDS)" "$cargo_p" test --workspace -q
 step "python test env" "$repo/tests/setup_env.sh"
 debian_ws="$repo/build/debian_rosidl_ws"

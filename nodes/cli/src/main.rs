@@ -10,6 +10,7 @@ mod closed_loop;
 mod demo;
 mod graph;
 mod memory_build;
+mod params_doc;
 
 /// agent_driver: an LLM-agent motion planner as a ROS 2 node graph.
 #[derive(Parser)]
@@ -48,6 +49,9 @@ enum Command {
     /// Motion-planning fine-tuning data from scenario bags: the planner's motion prompt
     /// and the ground-truth answer as OpenAI chat JSONL, sampled with `--ratio` and `--seed`.
     Export(agent_driver_replay::export::ExportArgs),
+    /// Rewrite the parameter tables of docs/*.md from the nodes' schemas (`--check`:
+    /// only compare them and params/*.yaml with the schemas, exit 1 on a difference).
+    ParamsDoc(params_doc::ParamsDocArgs),
     /// The experience memory: `memory build --bags BAG... --out STORE`.
     Memory {
         #[command(subcommand)]
@@ -78,6 +82,7 @@ fn main() -> ExitCode {
         Command::Generate(args) => agent_driver_scenario::run(&args).map(|()| ExitCode::SUCCESS),
         Command::Eval(args) => agent_driver_eval::run(&args).map(|_| ExitCode::SUCCESS),
         Command::Launch(args) => agent_driver_launcher::run(&args),
+        Command::ParamsDoc(args) => params_doc::run(&args),
         Command::Demo(args) => demo::run(&args),
         Command::ClosedLoop(args) => closed_loop::run(&args),
         Command::Ablate(mut args) => {
