@@ -31,7 +31,7 @@ done
 # the executables `agent_driver demo` starts (the cli, the seven nodes' packages, the
 # player and the recorder), nothing else of the workspace
 packages=(cli bag_player bag_recorder detection_adapter_node prediction_adapter_node
-  occupancy_adapter_node map_adapter_node tool_server memory_service planner)
+  occupancy_adapter_node map_adapter_node tool_server memory_service planner_node)
 build_flags=(build -q --bins --profile "$profile")
 for p in "${packages[@]}"; do build_flags+=(-p "agent_driver_$p"); done
 echo "demo: building the executables (profile $profile; the first build takes several minutes)" >&2

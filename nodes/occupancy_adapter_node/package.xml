@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
-  <name>agent_driver_occupancy_adapter</name>
+  <name>agent_driver_occupancy_adapter_node</name>
   <version>0.1.0</version>
   <description>agent_driver node occupancy_adapter (see docs/tools.md).</description>
   <maintainer email="maintainers@agent-driver.dev">agent_driver maintainers</maintainer>

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
-  <name>agent_driver_planner</name>
+  <name>agent_driver_planner_node</name>
   <version>0.1.0</version>
   <description>The agent_driver planner node: per keyframe, tool use, memory, reasoning, motion plan and self-reflection, published as a trajectory, a plan result and a reasoning trace.</description>
   <maintainer email="maintainers@agent-driver.dev">agent_driver maintainers</maintainer>
