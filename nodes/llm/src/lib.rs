@@ -27,18 +27,29 @@
 //! # let _ = waypoints; Ok(()) }
 //! ```
 
+#[cfg(feature = "client")]
 mod client;
+#[cfg(feature = "client")]
 mod config;
+#[cfg(feature = "client")]
 mod error;
+#[cfg(feature = "client")]
 mod secret;
+#[cfg(feature = "client")]
 mod types;
 mod waypoints;
+#[cfg(feature = "client")]
 mod wire;
 
+#[cfg(feature = "client")]
 pub use client::{parse_retry_after, LlmClient, LlmStats};
+#[cfg(feature = "client")]
 pub use config::{ConfigError, LlmConfig, ParamValue, ServerFlavor, PARAM_NAMES};
+#[cfg(feature = "client")]
 pub use error::LlmError;
+#[cfg(feature = "client")]
 pub use secret::ApiKey;
+#[cfg(feature = "client")]
 pub use types::{
     ChatRequest, ChatResponse, Constraint, FinishReason, Message, Role, Tool, ToolCall, ToolChoice,
     Usage,

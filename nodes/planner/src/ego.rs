@@ -155,6 +155,21 @@ impl EgoState {
         EgoTracker::build(now, &[], None, goal)
     }
 
+    /// The ego at the origin heading along +x at `speed` m/s, not turning, goal forward,
+    /// from a single sample (a scene's first frame; tests and examples start here).
+    pub fn straight_ahead(speed: f64) -> EgoState {
+        EgoState::from_sample(
+            &OdomSample {
+                stamp_ns: 0,
+                position: Vec2::default(),
+                yaw: 0.0,
+                velocity: Vec2::new(speed, 0.0),
+                yaw_rate: 0.0,
+            },
+            Goal::Forward,
+        )
+    }
+
     /// Forward speed, m/s.
     pub fn speed(&self) -> f64 {
         self.velocity.x.hypot(self.velocity.y)

@@ -33,8 +33,11 @@ pub fn embedded_perception(
     tools: &ToolParams,
     p: &EmbeddedParams,
 ) -> Perceived {
-    let (text, objects) = crate::chain::local_embedded_perception(ego, frame, tools, p);
-    Perceived { text, objects }
+    let p = crate::chain::tools::local_embedded_perception(ego, frame, tools, p);
+    Perceived {
+        text: p.text,
+        objects: p.objects,
+    }
 }
 
 /// The ground-truth reasoning: the rule-based notable objects of `objects` and the
@@ -91,33 +94,10 @@ mod tests {
     use agent_driver_tools::frame::{Object, Vec2};
 
     fn ego(v: f64) -> EgoState {
-        EgoState::from_sample(
-            &OdomSample {
-                stamp_ns: 0,
-                position: Vec2::default(),
-                yaw: 0.0,
-                velocity: Vec2::new(v, 0.0),
-                yaw_rate: 0.0,
-            },
-            Goal::Forward,
-        )
+        EgoState::straight_ahead(v)
     }
 
-    fn frame_with_car(x: f64) -> Frame {
-        Frame {
-            objects: Some(vec![Object {
-                id: 7,
-                category: "car".into(),
-                position: Vec2::new(x, 0.2),
-                yaw: 0.0,
-                length: 4.5,
-                width: 1.9,
-                velocity: Vec2::default(),
-            }]),
-            predictions: Some(Vec::new()),
-            ..Frame::default()
-        }
-    }
+    use crate::chain::tests::frame_with_stopped_car as frame_with_car;
 
     #[test]
     fn the_perception_text_is_the_one_describe_keyframe_gives() {

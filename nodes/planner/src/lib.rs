@@ -25,6 +25,7 @@ pub mod embedded;
 pub mod finetune;
 pub mod frames;
 pub mod motion;
+#[cfg(feature = "openai")]
 pub mod openai;
 pub mod output;
 pub mod plan;
@@ -33,8 +34,8 @@ pub mod safety;
 pub mod sync;
 
 pub use chain::{
-    describe_keyframe, experience_key, plan_frame, ChainConfig, FrameInputs, FrameOutcome,
-    Reasoner, Services, Source, StageDeadlines, StageSwitches,
+    describe_keyframe, experience_key, plan_frame, ChainConfig, Degradation, EmbeddedReasoner,
+    FrameInputs, FrameOutcome, Reasoner, Services, Source, StageDeadlines, StageSwitches,
 };
 pub use ego::{EgoState, EgoTracker, Goal, OdomSample};
 pub use plan::DrivingPlan;

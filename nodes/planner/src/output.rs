@@ -147,21 +147,22 @@ pub fn plan_result(stamp: &Time, o: &FrameOutcome, tf: TextFrame) -> PlanResult 
         waypoints_before_reflection: o.before_reflection.iter().map(|p| point(*p)).collect(),
         driving_plan: o.plan.map(|p| p.to_string()).unwrap_or_default(),
         source: o.source.as_str().into(),
-        reason: o.reason.clone(),
+        reason: o.reason(),
         collision_before_reflection: o.collided_before,
         collision_after_reflection: o.collided_after,
         latencies: o
+            .trace
             .latencies
             .iter()
             .map(|(s, t)| StageLatency {
-                stage: s.clone(),
+                stage: s.as_str().into(),
                 seconds: *t,
             })
             .collect(),
-        llm_calls: o.llm_calls,
-        prompt_tokens: o.prompt_tokens,
-        completion_tokens: o.completion_tokens,
-        invalid_outputs: o.invalid_outputs,
+        llm_calls: o.trace.llm.calls,
+        prompt_tokens: o.trace.llm.prompt_tokens,
+        completion_tokens: o.trace.llm.completion_tokens,
+        invalid_outputs: o.trace.llm.invalid,
     }
 }
 
@@ -171,11 +172,11 @@ pub fn reasoning_trace(stamp: &Time, o: &FrameOutcome) -> ReasoningTrace {
         header: header(stamp),
         reasoner: o.reasoner.into(),
         steps: o
-            .steps
+            .steps()
             .iter()
             .map(|s| ReasoningStep {
-                stage: s.stage.clone(),
-                role: s.role.clone(),
+                stage: s.stage.as_str().into(),
+                role: s.role.as_str().into(),
                 text: s.text.clone(),
                 tool_name: s.tool_name.clone(),
                 arguments: s.arguments.clone(),

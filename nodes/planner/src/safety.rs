@@ -6,6 +6,7 @@
 //! one is flagged, the least bad ([`choose_safe_candidate`]).
 
 use std::cmp::Reverse;
+use std::fmt;
 
 use agent_driver_tools::Frame;
 
@@ -164,13 +165,87 @@ pub struct FlaggedPlan {
     pub stop: Waypoints,
 }
 
+/// What self-reflection's own result was.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ReflectionVerdict {
+    /// The optimised plan failed the plausibility check.
+    Rejected(MotionError),
+    /// The optimised plan still collides at these waypoints (from 0).
+    StillCollides(Vec<usize>),
+    /// The optimised plan is clear.
+    Clear,
+    /// Optimisation left the plan as it was; the plan's own checks.
+    NotCleared(Candidate),
+}
+
+impl fmt::Display for ReflectionVerdict {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ReflectionVerdict::Rejected(e) => write!(f, "reflection result rejected ({e})"),
+            ReflectionVerdict::StillCollides(steps) => write!(
+                f,
+                "reflection result still collides at {}",
+                collision_times(steps)
+            ),
+            ReflectionVerdict::Clear => f.write_str("reflection result clear"),
+            ReflectionVerdict::NotCleared(plan) => write!(
+                f,
+                "self-reflection could not clear the {} ({})",
+                plan.name,
+                plan.verdict()
+            ),
+        }
+    }
+}
+
+/// Why a candidate other than the reflected plan went out.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SafetyFallback {
+    /// Self-reflection's own result.
+    pub why: ReflectionVerdict,
+    /// The candidate published.
+    pub published: Candidate,
+    /// Every candidate with its checks, when none was clear (`published` is the least bad).
+    pub all_flagged: Option<Vec<Candidate>>,
+}
+
+/// "embedded plan: clear; comfortable stop: collides at 3.0 s".
+fn candidate_list(candidates: &[Candidate]) -> String {
+    candidates
+        .iter()
+        .map(|c| format!("{}: {}", c.name, c.verdict()))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+impl fmt::Display for SafetyFallback {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.all_flagged {
+            Some(all) => write!(
+                f,
+                "{}; every candidate is flagged ({}); published the least bad: {} ({})",
+                self.why,
+                candidate_list(all),
+                with_article(&self.published),
+                self.published.verdict()
+            ),
+            None => write!(
+                f,
+                "{}; published {}",
+                self.why,
+                with_article(&self.published)
+            ),
+        }
+    }
+}
+
 /// What to publish for a flagged plan, and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SafePlan {
     /// The candidate to publish.
     pub published: Candidate,
     /// For `PlanResult.reason`; `None` when the reflected plan is clear (the normal case).
-    pub reason: Option<String>,
+    pub reason: Option<SafetyFallback>,
     /// For the trace: which candidate was published and why, and every candidate's checks.
     pub note: String,
     /// Every candidate, in the order of preference, with its checks.
@@ -236,44 +311,38 @@ pub fn publish_safe_plan(f: &FlaggedPlan, checks: &Checks<'_>) -> SafePlan {
         .find(|c| c.kind == CandidateKind::Reflected)
     {
         Some(r) => match &r.implausible {
-            Some(e) => format!("reflection result rejected ({e})"),
-            None if !r.colliding.is_empty() => format!(
-                "reflection result still collides at {}",
-                collision_times(&r.colliding)
-            ),
-            None => "reflection result clear".into(),
+            Some(e) => ReflectionVerdict::Rejected(e.clone()),
+            None if !r.colliding.is_empty() => {
+                ReflectionVerdict::StillCollides(r.colliding.clone())
+            }
+            None => ReflectionVerdict::Clear,
         },
-        None => {
-            let plan = &candidates[0];
-            format!(
-                "self-reflection could not clear the {} ({})",
-                plan.name,
-                plan.verdict()
-            )
-        }
+        None => ReflectionVerdict::NotCleared(candidates[0].clone()),
     };
-    let list: Vec<String> = candidates
-        .iter()
-        .map(|c| format!("{}: {}", c.name, c.verdict()))
-        .collect();
     let reason = if choice.all_flagged {
-        Some(format!(
-            "{why}; every candidate is flagged ({}); published the least bad: {} ({})",
-            list.join("; "),
-            with_article(&published),
-            published.verdict()
-        ))
+        Some(SafetyFallback {
+            why: why.clone(),
+            published: published.clone(),
+            all_flagged: Some(candidates.clone()),
+        })
     } else if published.kind == CandidateKind::Reflected {
         None
     } else {
-        Some(format!("{why}; published {}", with_article(&published)))
+        Some(SafetyFallback {
+            why: why.clone(),
+            published: published.clone(),
+            all_flagged: None,
+        })
     };
     let note = format!(
         "published {} ({}): {}\ncandidates in order: {}",
         with_article(&published),
         published.verdict(),
-        reason.as_deref().unwrap_or(&why),
-        list.join("; ")
+        match &reason {
+            Some(r) => r.to_string(),
+            None => why.to_string(),
+        },
+        candidate_list(&candidates)
     );
     SafePlan {
         published,

@@ -8,13 +8,15 @@ use agent_driver_interfaces::builtin_interfaces::msg::Time;
 use agent_driver_llm::{LlmClient, LlmConfig};
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{
-    plan_frame, ChainConfig, FrameInputs, FrameOutcome, Reasoner, Services, Source, StageDeadlines,
+    plan_frame, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, FrameOutcome, LlmFailure,
+    Reasoner, Role, Services, Source, Stage, StageDeadlines,
 };
 use agent_driver_planner::ego::{EgoState, Goal, OdomSample};
 use agent_driver_planner::motion::{check_plausible, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output::plan_result;
 use agent_driver_planner::reflect::{colliding_steps, reflect};
+use agent_driver_planner::safety::{CandidateKind, ReflectionVerdict, SafetyFallback};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_scripted_llm::{
     Match, RecordedRequest, Reply, ReplyBody, Rule, Script, ScriptedServer,
@@ -33,16 +35,7 @@ const GOOD_MOTION: &str =
     "[(0.00,5.00),(0.00,10.00),(0.00,15.00),(0.00,20.00),(0.00,25.00),(0.00,30.00)]";
 
 fn ego(v: f64) -> EgoState {
-    EgoState::from_sample(
-        &OdomSample {
-            stamp_ns: 0,
-            position: Vec2::default(),
-            yaw: 0.0,
-            velocity: Vec2::new(v, 0.0),
-            yaw_rate: 0.0,
-        },
-        Goal::Forward,
-    )
+    EgoState::straight_ahead(v)
 }
 
 /// A parked car 40 m ahead (base_link), empty predictions.
@@ -62,7 +55,7 @@ fn frame() -> Frame {
     }
 }
 
-fn reasoner(server: &ScriptedServer, protocol: ToolProtocol) -> Reasoner {
+fn reasoner(server: &ScriptedServer, protocol: ToolProtocol) -> OpenAiReasoner {
     let cfg = LlmConfig {
         base_url: server.base_url(),
         model: "scripted".into(),
@@ -71,13 +64,13 @@ fn reasoner(server: &ScriptedServer, protocol: ToolProtocol) -> Reasoner {
         deadline_s: 5.0,
         ..LlmConfig::default()
     };
-    Reasoner::OpenAi(Box::new(OpenAiReasoner {
+    OpenAiReasoner {
         client: LlmClient::new(cfg).expect("client"),
         settings: OpenAiSettings {
             protocol,
             ..OpenAiSettings::default()
         },
-    }))
+    }
 }
 
 fn config() -> ChainConfig {
@@ -92,11 +85,11 @@ fn config() -> ChainConfig {
     }
 }
 
-async fn run(reasoner: &Reasoner, cfg: &ChainConfig) -> FrameOutcome {
+async fn run(reasoner: &dyn Reasoner, cfg: &ChainConfig) -> FrameOutcome {
     run_on(&frame(), reasoner, cfg).await
 }
 
-async fn run_on(frame: &Frame, reasoner: &Reasoner, cfg: &ChainConfig) -> FrameOutcome {
+async fn run_on(frame: &Frame, reasoner: &dyn Reasoner, cfg: &ChainConfig) -> FrameOutcome {
     let registry = ToolRegistry::new(ToolParams::default());
     let tools = LocalTools {
         registry: &registry,
@@ -117,6 +110,11 @@ async fn run_on(frame: &Frame, reasoner: &Reasoner, cfg: &ChainConfig) -> FrameO
         memory_fallback: None,
     };
     plan_frame(&inputs, &services, reasoner, cfg).await
+}
+
+/// Whether a degradation of `out` matches.
+fn degraded(out: &FrameOutcome, p: impl Fn(&Degradation) -> bool) -> bool {
+    out.trace.degradations.iter().any(p)
 }
 
 fn stage(m: &str) -> Match {
@@ -162,14 +160,18 @@ async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_pro
     let server = ScriptedServer::start(good_script()).await.unwrap();
     let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
     let reqs = server.requests();
-    assert_eq!(out.reason, "", "no fallback expected: {}", out.reason);
+    assert!(
+        out.trace.degradations.is_empty(),
+        "no fallback expected: {}",
+        out.reason()
+    );
     assert_eq!(out.source, Source::Llm);
     assert_eq!(out.reasoner, "openai");
     // counted by the server, and by the chain
     assert_eq!(reqs.len(), 3);
-    assert_eq!(out.llm_calls, 3);
-    assert!(out.llm_calls <= 4);
-    assert_eq!(out.invalid_outputs, 0);
+    assert_eq!(out.trace.llm.calls, 3);
+    assert!(out.trace.llm.calls <= 4);
+    assert_eq!(out.trace.llm.invalid, 0);
     // the first call offers all twenty functions
     let offered = offered_tools(&reqs[0]);
     assert_eq!(offered.len(), 20, "{offered:?}");
@@ -177,9 +179,9 @@ async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_pro
     // the tool ran, and its answer reached the later prompts
     assert_eq!(out.tool_calls, 1);
     let tool_step = out
-        .steps
+        .steps()
         .iter()
-        .find(|s| s.role == "tool" && s.tool_name == "get_leading_object_detection")
+        .find(|s| s.role == Role::Tool && s.tool_name == "get_leading_object_detection")
         .expect("tool step");
     assert!(tool_step.ok);
     let motion_prompt = reqs[2].last_user().unwrap();
@@ -212,16 +214,16 @@ async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_pro
     assert!((out.waypoints[5].x - 30.0).abs() < 1e-9 && out.waypoints[5].y.abs() < 1e-9);
     // the trace has every exchange
     for st in [
-        "ego",
-        "tools",
-        "memory",
-        "reasoning",
-        "motion_plan",
-        "reflection",
+        Stage::Ego,
+        Stage::Tools,
+        Stage::Memory,
+        Stage::Reasoning,
+        Stage::MotionPlan,
+        Stage::Reflection,
     ] {
         assert!(
-            out.steps.iter().any(|s| s.stage == st),
-            "stage {st} missing"
+            out.steps().iter().any(|s| s.stage == st),
+            "stage {st:?} missing"
         );
     }
     server.shutdown().await;
@@ -235,27 +237,34 @@ async fn garbage_from_the_server_falls_back_to_the_embedded_plan_and_says_why() 
     };
     let server = ScriptedServer::start(script).await.unwrap();
     let out = run(&reasoner(&server, ToolProtocol::AllAtOnce), &config()).await;
-    let embedded = run(&Reasoner::Embedded, &config()).await;
+    let embedded = run(&EmbeddedReasoner, &config()).await;
     assert_eq!(out.source, Source::Fallback);
     assert!(
-        out.reason.contains("tools: LLM call failed"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::ToolSelectionFailed(LlmFailure::Call(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     assert!(
-        out.reason.contains("embedded tool selection used"),
+        out.reason().contains("tools: LLM call failed: ")
+            && out.reason().contains("; embedded tool selection used"),
         "{}",
-        out.reason
+        out.reason()
     );
     assert!(
-        out.reason.contains("motion plan: LLM call failed"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::MotionPlanFailed(LlmFailure::Call(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     assert_eq!(out.waypoints, embedded.waypoints);
     // failed calls count too
     assert_eq!(server.requests().len(), 3);
-    assert_eq!(out.llm_calls, 3);
+    assert_eq!(out.trace.llm.calls, 3);
     server.shutdown().await;
 }
 
@@ -270,22 +279,28 @@ async fn invalid_replies_get_one_repair_and_are_counted() {
     let reqs = server.requests();
     // tools, reasoning, its repair, motion: the frame's budget of 4
     assert_eq!(reqs.len(), 4);
-    assert_eq!(out.llm_calls, 4);
+    assert_eq!(out.trace.llm.calls, 4);
     // the reasoning reply, its repair, the motion reply
-    assert_eq!(out.invalid_outputs, 3);
+    assert_eq!(out.trace.llm.invalid, 3);
     assert!(reqs[2]
         .last_user()
         .unwrap()
         .contains("Your answer was not valid"));
     assert!(
-        out.reason.contains("reasoning: invalid reply"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::ReasoningFailed(LlmFailure::Invalid(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     assert!(
-        out.reason.contains("motion plan: invalid reply"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::MotionPlanFailed(LlmFailure::Invalid(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     assert_eq!(out.source, Source::Fallback);
     assert!(out.waypoints.iter().all(|p| p.is_finite()));
@@ -340,7 +355,7 @@ async fn an_unknown_tool_is_fed_back_as_a_tool_error_within_the_budget() {
         "{err}"
     );
     assert_eq!(out.tool_calls, 2);
-    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    assert_eq!(out.source, Source::Llm, "{}", out.reason());
     server.shutdown().await;
 }
 
@@ -366,14 +381,20 @@ async fn a_server_slower_than_the_deadline_falls_back_without_stalling() {
     .expect("the chain must respect its deadlines");
     assert_eq!(out.source, Source::Fallback);
     assert!(
-        out.reason.contains("tools: LLM call failed"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::ToolSelectionFailed(LlmFailure::Call(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     assert!(
-        out.reason.contains("motion plan: LLM call failed"),
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::MotionPlanFailed(LlmFailure::Call(_))
+        )),
         "{}",
-        out.reason
+        out.reason()
     );
     server.shutdown().await;
 }
@@ -415,7 +436,7 @@ async fn the_per_module_protocol_asks_each_module_and_offers_only_its_functions(
             "motion"
         ]
     );
-    assert_eq!(out.llm_calls, 8);
+    assert_eq!(out.trace.llm.calls, 8);
     // module questions offer no tools; function rounds offer that module's only
     assert!(offered_tools(&reqs[0]).is_empty());
     let detection = offered_tools(&reqs[1]);
@@ -432,7 +453,7 @@ async fn the_per_module_protocol_asks_each_module_and_offers_only_its_functions(
         .iter()
         .any(|m| m["role"] == "tool" && m["tool_call_id"] == "d1"));
     assert_eq!(out.tool_calls, 2);
-    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    assert_eq!(out.source, Source::Llm, "{}", out.reason());
     server.shutdown().await;
 }
 
@@ -445,14 +466,14 @@ async fn with_the_tool_library_off_the_whole_perception_goes_into_the_prompt() {
     let reqs = server.requests();
     // no tool-use call: reasoning and motion only
     assert_eq!(reqs.len(), 2);
-    assert_eq!(out.llm_calls, 2);
+    assert_eq!(out.trace.llm.calls, 2);
     assert_eq!(out.tool_calls, 0);
     assert!(reqs.iter().all(|r| offered_tools(r).is_empty()));
     let prompt = reqs[1].last_user().unwrap();
     assert!(prompt.contains("*****Perception Results:*****"), "{prompt}");
     // the parked car (id 7) is described without being asked for
     assert!(prompt.contains("car") && prompt.contains('7'), "{prompt}");
-    assert_eq!(out.source, Source::Llm, "{}", out.reason);
+    assert_eq!(out.source, Source::Llm, "{}", out.reason());
     server.shutdown().await;
 }
 
@@ -469,8 +490,12 @@ fn parked_car_ahead() -> Frame {
 /// The published plan is what the planner's own checks call clear, and it is the
 /// embedded reasoner's plan for the same frame.
 async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig) {
-    assert_eq!(out.source, Source::Fallback, "{}", out.reason);
-    assert!(out.collided_before && !out.collided_after, "{}", out.reason);
+    assert_eq!(out.source, Source::Fallback, "{}", out.reason());
+    assert!(
+        out.collided_before && !out.collided_after,
+        "{}",
+        out.reason()
+    );
     assert!(
         colliding_steps(f, &out.waypoints, &cfg.reflection).is_empty(),
         "published plan flagged: {:?}",
@@ -480,18 +505,27 @@ async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &Cha
     // what the LLM proposed is what reflection flagged
     assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
     assert!(!colliding_steps(f, &out.before_reflection, &cfg.reflection).is_empty());
-    let embedded = run_on(f, &Reasoner::Embedded, cfg).await;
+    let embedded = run_on(f, &EmbeddedReasoner, cfg).await;
     assert_eq!(out.waypoints, embedded.before_reflection);
     assert!(
-        out.reason.ends_with("; published the embedded plan"),
+        degraded(out, |d| matches!(
+            d,
+            Degradation::Safety(SafetyFallback { published, all_flagged: None, .. })
+                if published.kind == CandidateKind::Embedded
+        )),
         "{}",
-        out.reason
+        out.reason()
+    );
+    assert!(
+        out.reason().ends_with("; published the embedded plan"),
+        "{}",
+        out.reason()
     );
     // and the PlanResult says so
     let msg = plan_result(&Time::default(), out, TextFrame::Paper);
     assert_eq!(msg.source, "fallback");
     assert!(msg.collision_before_reflection && !msg.collision_after_reflection);
-    assert_eq!(msg.reason, out.reason);
+    assert_eq!(msg.reason, out.reason());
     assert!(msg
         .waypoints
         .iter()
@@ -499,10 +533,10 @@ async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &Cha
         .all(|(m, w)| m.x == w.x && m.y == w.y));
     assert!((msg.waypoints_before_reflection[5].x - 30.0).abs() < 1e-9);
     let note = out
-        .steps
+        .steps()
         .iter()
         .find(|s| {
-            s.stage == "fallback" && s.text.starts_with("published the embedded plan (clear)")
+            s.stage == Stage::Fallback && s.text.starts_with("published the embedded plan (clear)")
         })
         .expect("a note naming the published candidate");
     assert!(note.text.contains("LLM plan: collides at"), "{}", note.text);
@@ -523,10 +557,21 @@ async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_the_em
     assert!(r.optimised && r.collided_after, "{}", r.detail);
     let out = run_on(&f, &reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
     assert!(
-        out.reason
+        degraded(&out, |d| matches!(
+            d,
+            Degradation::Safety(SafetyFallback {
+                why: ReflectionVerdict::StillCollides(_),
+                ..
+            })
+        )),
+        "{}",
+        out.reason()
+    );
+    assert!(
+        out.reason()
             .starts_with("reflection result still collides at "),
         "{}",
-        out.reason
+        out.reason()
     );
     assert_embedded_plan_published(&f, &out, &cfg).await;
     server.shutdown().await;
@@ -543,12 +588,24 @@ async fn an_implausible_reflection_of_an_llm_plan_gives_the_embedded_plan() {
         ..MotionLimits::default()
     };
     let out = run_on(&f, &reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
+    let rejected = out.trace.degradations.iter().find_map(|d| match d {
+        Degradation::Safety(SafetyFallback {
+            why: ReflectionVerdict::Rejected(e),
+            ..
+        }) => Some(e.to_string()),
+        _ => None,
+    });
+    let rejected = rejected.unwrap_or_else(|| panic!("{}", out.reason()));
     assert!(
-        out.reason.starts_with("reflection result rejected (step "),
-        "{}",
-        out.reason
+        rejected.starts_with("step ") && rejected.contains("sideways"),
+        "{rejected}"
     );
-    assert!(out.reason.contains("sideways"), "{}", out.reason);
+    assert!(
+        out.reason()
+            .starts_with("reflection result rejected (step "),
+        "{}",
+        out.reason()
+    );
     assert_embedded_plan_published(&f, &out, &cfg).await;
     server.shutdown().await;
 }

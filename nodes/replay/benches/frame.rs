@@ -10,7 +10,9 @@ use std::path::Path;
 
 use agent_driver_memory::{Commonsense, ExperienceStore, Memory, MemoryConfig, OpenOptions};
 use agent_driver_planner::access::{LocalMemory, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, EmbeddedReasoner, FrameInputs, Services,
+};
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use criterion::{criterion_group, criterion_main, Criterion};
 
@@ -77,7 +79,7 @@ fn bench(c: &mut Criterion) {
         };
         g.bench_function(name, |b| {
             b.iter(|| {
-                black_box(rt.block_on(plan_frame(&inputs, &services, &Reasoner::Embedded, &cfg)))
+                black_box(rt.block_on(plan_frame(&inputs, &services, &EmbeddedReasoner, &cfg)))
             })
         });
     }

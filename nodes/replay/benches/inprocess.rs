@@ -34,8 +34,8 @@ fn main() -> anyhow::Result<()> {
             let t = Instant::now();
             let out = plan_one(&rt, f, &setup, &cfg);
             wall.push(t.elapsed().as_secs_f64());
-            for (stage, s) in &out.latencies {
-                *stages.entry(stage.clone()).or_default() += s;
+            for (stage, s) in &out.trace.latencies {
+                *stages.entry(stage.as_str().to_string()).or_default() += s;
             }
         }
     }

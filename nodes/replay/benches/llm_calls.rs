@@ -15,7 +15,7 @@
 use std::path::Path;
 
 use agent_driver_llm::{LlmClient, LlmConfig};
-use agent_driver_planner::chain::{ChainConfig, Reasoner};
+use agent_driver_planner::chain::ChainConfig;
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_replay::ablate::{plan_one_with, setup};
 use agent_driver_replay::latency::Spread;
@@ -92,13 +92,13 @@ fn main() -> anyhow::Result<()> {
             max_retries: 0,
             ..LlmConfig::default()
         })?;
-        let reasoner = Reasoner::OpenAi(Box::new(OpenAiReasoner {
+        let reasoner = OpenAiReasoner {
             client,
             settings: OpenAiSettings {
                 protocol,
                 ..OpenAiSettings::default()
             },
-        }));
+        };
         let mut cfg = ChainConfig::default();
         cfg.switches.tools = tools_on;
         let (mut calls, mut tokens, mut bytes) = (Vec::new(), Vec::new(), Vec::new());
@@ -107,10 +107,10 @@ fn main() -> anyhow::Result<()> {
             let out = plan_one_with(&rt, f, &setup, &cfg, &reasoner);
             let reqs = server.requests();
             let frame_bytes: usize = reqs[seen..].iter().map(|r| r.body.to_string().len()).sum();
-            assert_eq!(reqs.len() - seen, out.llm_calls as usize);
+            assert_eq!(reqs.len() - seen, out.trace.llm.calls as usize);
             seen = reqs.len();
-            calls.push(f64::from(out.llm_calls));
-            tokens.push(f64::from(out.prompt_tokens));
+            calls.push(f64::from(out.trace.llm.calls));
+            tokens.push(f64::from(out.trace.llm.prompt_tokens));
             bytes.push(frame_bytes as f64);
         }
         let (c, t, b) = (Spread::of(&calls), Spread::of(&tokens), Spread::of(&bytes));

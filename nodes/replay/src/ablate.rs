@@ -17,7 +17,8 @@ use agent_driver_memory::{
 };
 use agent_driver_planner::access::{LocalMemory, LocalTools};
 use agent_driver_planner::chain::{
-    plan_frame, ChainConfig, FrameInputs, FrameOutcome, Reasoner, Services, Source, StageSwitches,
+    plan_frame, ChainConfig, EmbeddedReasoner, FrameInputs, FrameOutcome, Reasoner, Services,
+    Source, StageSwitches,
 };
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use anyhow::{bail, Context, Result};
@@ -230,7 +231,7 @@ pub fn plan_one(
     setup: &Setup,
     cfg: &ChainConfig,
 ) -> FrameOutcome {
-    plan_one_with(rt, f, setup, cfg, &Reasoner::Embedded)
+    plan_one_with(rt, f, setup, cfg, &EmbeddedReasoner)
 }
 
 /// Plans one keyframe with `reasoner`, in-process tool library and memory.
@@ -239,7 +240,7 @@ pub fn plan_one_with(
     f: &Keyframe,
     setup: &Setup,
     cfg: &ChainConfig,
-    reasoner: &Reasoner,
+    reasoner: &dyn Reasoner,
 ) -> FrameOutcome {
     let memory = LocalMemory(&setup.memory);
     let tools = LocalTools {
@@ -309,7 +310,7 @@ pub fn study(setup: &Setup, bag: &Path) -> Result<AblationReport> {
             planned: outcomes.len(),
             fallbacks: count(|o| o.source == Source::Fallback),
             reflected: count(|o| o.source == Source::Reflected),
-            with_reason: count(|o| !o.reason.is_empty()),
+            with_reason: count(|o| !o.trace.degradations.is_empty()),
             tool_calls: outcomes.iter().map(|o| u64::from(o.tool_calls)).sum(),
             metrics,
             config,

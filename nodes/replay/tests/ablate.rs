@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
 use agent_driver_eval::{aggregate, score_plans};
 use agent_driver_planner::access::{LocalMemory, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, EmbeddedReasoner, FrameInputs, Services,
+};
 use agent_driver_replay::ablate::{setup, study, AblationRow};
 use agent_driver_replay::read_bag;
 
@@ -80,7 +82,7 @@ fn ablation_on_the_val_bag() {
         let out = rt.block_on(plan_frame(
             &inputs,
             &services,
-            &Reasoner::Embedded,
+            &EmbeddedReasoner,
             &ChainConfig::default(),
         ));
         plans.plans.insert(

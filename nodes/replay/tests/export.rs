@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use agent_driver_llm::{parse_waypoints, LlmClient, LlmConfig, ServerFlavor};
 use agent_driver_planner::access::{LocalMemory, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Services};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings};
 use agent_driver_replay::ablate::setup;
 use agent_driver_replay::export::{export_jsonl, ChatExample, Exporter};
@@ -196,13 +196,13 @@ async fn the_user_message_is_the_prompt_the_openai_motion_stage_sends() {
             ..LlmConfig::default()
         })
         .unwrap();
-        let reasoner = Reasoner::OpenAi(Box::new(OpenAiReasoner {
+        let reasoner = OpenAiReasoner {
             client,
             settings: OpenAiSettings {
                 constrained_motion: false,
                 ..OpenAiSettings::default()
             },
-        }));
+        };
         let tools = LocalTools {
             registry: &registry,
             frame: &k.frame,
@@ -227,13 +227,18 @@ async fn the_user_message_is_the_prompt_the_openai_motion_stage_sends() {
             .iter()
             .filter(|r| r.rule.as_deref() == Some("motion"))
             .collect();
-        assert_eq!(motion.len(), 1, "reason: {}", out.reason);
+        assert_eq!(motion.len(), 1, "reason: {}", out.reason());
         let sent = motion[0].body["messages"].as_array().unwrap();
         assert_eq!(sent.len(), 2);
         assert_eq!(sent[0]["role"], "system");
         assert_eq!(sent[0]["content"], example.messages[0].content.as_str());
         assert_eq!(sent[1]["role"], "user");
-        assert_eq!(sent[1]["content"], user.as_str(), "reason: {}", out.reason);
+        assert_eq!(
+            sent[1]["content"],
+            user.as_str(),
+            "reason: {}",
+            out.reason()
+        );
         assert!(
             user.contains("Past Driving Experience"),
             "the train store has experiences"

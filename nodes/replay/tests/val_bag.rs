@@ -5,9 +5,12 @@
 use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
 use agent_driver_eval::{aggregate, score_baseline, score_plans, Baseline, Metrics};
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, Services,
+};
 use agent_driver_planner::motion::check_plausible;
 use agent_driver_planner::reflect::{colliding_steps, reflect};
+use agent_driver_planner::safety::{ReflectionVerdict, SafetyFallback};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 
@@ -58,15 +61,23 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
             memory: &BuiltinRules,
             memory_fallback: None,
         };
-        let out = rt.block_on(plan_frame(&inputs, &services, &Reasoner::Embedded, &cfg));
+        let out = rt.block_on(plan_frame(&inputs, &services, &EmbeddedReasoner, &cfg));
         // the chain itself ran (tools in-process); only reflection may add a note
         assert!(
-            out.reason.is_empty() || out.reason.starts_with("reflection"),
+            out.trace.degradations.iter().all(|d| matches!(
+                d,
+                Degradation::Safety(SafetyFallback {
+                    why: ReflectionVerdict::Rejected(_)
+                        | ReflectionVerdict::StillCollides(_)
+                        | ReflectionVerdict::Clear,
+                    ..
+                })
+            )),
             "{}: {}",
             f.stamp_ns,
-            out.reason
+            out.reason()
         );
-        if !out.reason.is_empty() {
+        if !out.trace.degradations.is_empty() {
             notes += 1;
         }
         if out.source == agent_driver_planner::Source::Reflected {
@@ -76,18 +87,26 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
         let flagged = !colliding_steps(&f.frame, &out.waypoints, &cfg.reflection).is_empty()
             || check_plausible(&out.waypoints, f.ego.speed(), &cfg.limits).is_err();
         assert_eq!(
-            flagged, out.collided_after,
+            flagged,
+            out.collided_after,
             "{}: {}",
-            f.stamp_ns, out.reason
+            f.stamp_ns,
+            out.reason()
         );
         if flagged {
             all_flagged += 1;
-            println!("{} every candidate flagged: {}", f.stamp_ns, out.reason);
+            println!("{} every candidate flagged: {}", f.stamp_ns, out.reason());
             assert!(
-                out.reason.contains("every candidate is flagged"),
+                matches!(
+                    &out.trace.degradations[..],
+                    [Degradation::Safety(SafetyFallback {
+                        all_flagged: Some(_),
+                        ..
+                    })]
+                ),
                 "{}: {}",
                 f.stamp_ns,
-                out.reason
+                out.reason()
             );
         }
         // what the chain published before the rule: the reflected plan when plausible,

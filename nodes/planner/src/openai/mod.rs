@@ -12,6 +12,9 @@
 //! Whatever is still invalid after that, or fails (timeout, HTTP error), is answered by
 //! the embedded reasoner for that stage, and `reason` says so.
 
+mod reasoner;
+mod tools;
+
 use std::time::Duration;
 
 use agent_driver_llm::{
