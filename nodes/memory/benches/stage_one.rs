@@ -2,6 +2,9 @@
 //!
 //! `cargo bench -p agent_driver_memory --bench stage_one`; figures go in docs/memory.md.
 
+// criterion_group! defines an undocumented `pub fn` (the workspace warns on missing docs)
+#![allow(missing_docs)]
+
 use std::hint::black_box;
 use std::time::Duration;
 

@@ -3,7 +3,10 @@
 //! over experiences made from the sample bag), chain of thought, task and motion plan,
 //! self-reflection. The busiest keyframe of `bags/val` (most objects) and a plain one.
 //!
-//! `cargo bench -p agent_driver_planner --bench frame`; the figure goes in docs/planner.md.
+//! `cargo bench -p agent_driver_replay --bench frame`; the figure goes in docs/planner.md.
+
+// criterion_group! defines an undocumented `pub fn` (the workspace warns on missing docs)
+#![allow(missing_docs)]
 
 use std::hint::black_box;
 use std::path::Path;

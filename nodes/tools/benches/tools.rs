@@ -2,6 +2,9 @@
 //! 0.5 m, 5 occupancy frames, 4 map layers, 50 objects with 3-mode predictions.
 //! Run: `cargo bench -p agent_driver_tools --bench tools`.
 
+// criterion_group! defines an undocumented `pub fn` (the workspace warns on missing docs)
+#![allow(missing_docs)]
+
 use std::hint::black_box;
 use std::time::Duration;
 
