@@ -39,8 +39,14 @@ is_stock() { grep -A2 '^name = "rustdds"$' "$1" | grep -q '^source = "registry+'
 (
   flock 9
   if [ ! -d "$dest" ]; then
-    cargo fetch --locked -q
-    src=$(find "${CARGO_HOME:-$HOME/.cargo}/registry/src" -maxdepth 2 -type d -name "rustdds-$version" | head -n 1)
+    registry_src() { find "${CARGO_HOME:-$HOME/.cargo}/registry/src" -maxdepth 2 -type d -name "rustdds-$version" 2>/dev/null | head -n 1; }
+    src=$(registry_src)
+    if [ -z "$src" ]; then
+      # (a fetch --locked needs the stock Cargo.lock: another run may have it patched
+      # right now, so fetch only when the crate is missing, as on a fresh machine)
+      cargo fetch --locked -q
+      src=$(registry_src)
+    fi
     [ -n "$src" ] || { echo "cargo_patched.sh: rustdds $version not in the cargo registry" >&2; exit 1; }
     scratch="$(dirname "$dest").tmp.$$"
     rm -rf "$scratch"
