@@ -55,6 +55,7 @@ def memory(ros_domain_id, spawn, tmp_path):
                 description=f["description"], driving_plan=f["driving_plan"],
                 trajectory=[ct.Point(x=x, y=y, z=z) for x, y, z in f["trajectory"]], source_bag=f["source_bag"],
                 source_stamp=ct.Time(sec=f["source_stamp"][0], nanosec=f["source_stamp"][1]),
+                request_token=f.get("request_token", ""),
             )
 
         def query(self, **fields):
@@ -106,3 +107,18 @@ def test_bad_requests_over_cyclone(memory):
     assert (r.ok, r.id, r.error) == (False, 0, "invalid experience record: mission_goal has 2 values, expected 3")
     r = memory.query()
     assert (r.ok, r.has_experience) == (True, False)
+
+
+def test_a_repeated_request_token_is_stored_once_over_cyclone(memory):
+    e = ms.EXPERIENCES[0]
+    first = memory.add(e, request_token="cyclone:E1")
+    assert (first.ok, first.error) == (True, ""), first.error
+    again = memory.add(e, request_token="cyclone:E1")
+    assert (again.ok, again.error, again.id) == (True, "", first.id)
+    other = memory.add(e, request_token="cyclone:E1-second")
+    assert other.ok and other.id != first.id
+    r = memory.add(e, driving_plan="STOP", request_token="cyclone:E1")
+    assert (r.ok, r.id) == (False, 0)
+    assert f"request_token `cyclone:E1` is already stored as experience id {first.id}" in r.error
+    r = memory.query(top_k=8)
+    assert sorted(c.id for c in r.candidates) == sorted([first.id, other.id])

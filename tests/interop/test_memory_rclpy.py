@@ -49,6 +49,7 @@ class MemoryPeer:
             trajectory=[Point(x=x, y=y, z=z) for x, y, z in fields["trajectory"]],
             source_bag=fields["source_bag"],
             source_stamp=Time(sec=fields["source_stamp"][0], nanosec=fields["source_stamp"][1]),
+            request_token=fields.get("request_token", ""),
         )
         return self.call(self.add_client, request)
 
@@ -146,3 +147,18 @@ def test_bad_requests_are_ok_false(memory):
     assert (r.ok, r.error) == (False, "invalid experience record: trajectory has 5 values, expected 6")
     # nothing of the refused inserts was stored
     assert [c.description for c in memory.query(top_k=32).candidates] == [ms.EXPERIENCES[0]["description"]]
+
+
+def test_a_repeated_request_token_is_stored_once_over_rclpy(memory):
+    e = ms.EXPERIENCES[0]
+    first = memory.add(e, request_token="rclpy:E1")
+    assert (first.ok, first.error) == (True, ""), first.error
+    again = memory.add(e, request_token="rclpy:E1")
+    assert (again.ok, again.error, again.id) == (True, "", first.id)
+    other = memory.add(e, request_token="")
+    assert other.ok and other.id != first.id
+    r = memory.add(e, description="something else", request_token="rclpy:E1")
+    assert (r.ok, r.id) == (False, 0)
+    assert f"already stored as experience id {first.id}" in r.error
+    r = memory.query(top_k=8)
+    assert sorted(c.id for c in r.candidates) == sorted([first.id, other.id])

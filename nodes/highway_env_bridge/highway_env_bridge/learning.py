@@ -48,6 +48,15 @@ def driven_waypoints(kfs: list, k: int) -> Optional[list]:
     return [origin.to_local(kfs[k + j][0].ego.x, kfs[k + j][0].ego.y) for j in range(1, HORIZON + 1)]
 
 
+def request_token(record: dict, kf) -> str:
+    """AddExperience ``request_token`` of a keyframe: the variant, the scene token (which
+    names lanes, density and the episode seed) and the keyframe index. It depends only
+    on what was driven, not on when or in which run position, so a learning step that is
+    retried (a lost answer, a restarted memory_service, the same episode learnt again)
+    is stored once and answered with the original id."""
+    return f"highway-env:{record.get('variant', '')}:{kf.scene_token}:kf{kf.index}"
+
+
 def experiences_of(kfs: list, record: dict, keys: dict) -> Iterable:
     """AddExperience requests for every keyframe with a memory key and a full driven
     future. ``kfs``: (Keyframe, Reply | None) pairs in order; ``keys``: memory keys by stamp."""
@@ -70,4 +79,5 @@ def experiences_of(kfs: list, record: dict, keys: dict) -> Iterable:
         req.trajectory = [Point(x=float(x), y=float(y), z=0.0) for x, y in driven]
         req.source_bag = f"highway-env:{record.get('variant', '')}:{kf.scene_token}"
         req.source_stamp = stamp(kf.stamp_ns)
+        req.request_token = request_token(record, kf)
         yield req

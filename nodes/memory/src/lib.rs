@@ -52,4 +52,7 @@ pub use record::{
 pub use rerank::{parse_choice, rerank, ChoiceError, RerankItem, RerankOutcome};
 pub use search::{Hit, KeyIndex, SearchConfig, SearchWeights};
 pub use service::{Memory, MemoryConfig, PATH_FALLBACK, PATH_RERANK, PATH_STAGE_ONE};
-pub use store::{Candidate, ExperienceStore, OpenOptions, Payload, StoreError};
+pub use store::{
+    Candidate, ExperienceStore, Inserted, OpenOptions, Payload, StoreError, MAX_REQUEST_TOKEN_LEN,
+    SCHEMA_VERSION,
+};

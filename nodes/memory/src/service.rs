@@ -210,6 +210,10 @@ impl Memory {
     /// Inserts the experience; returns only after the commit, so the record is durable
     /// and visible to the next query. Blocks on the disk sync: call it off the async
     /// executor (e.g. `spawn_blocking`).
+    ///
+    /// A non-empty `request_token` makes it idempotent: a request whose token is stored
+    /// already (a DDS re-delivery, or a client's retry after a lost answer or a restart)
+    /// writes nothing and gets the original reply, `ok` with the original `id`.
     pub fn add(&self, req: &AddExperienceRequest) -> AddExperienceResponse {
         let record = ExperienceRecord {
             key: ExperienceKey {
@@ -231,12 +235,21 @@ impl Memory {
             source_bag: req.source_bag.clone(),
             source_stamp_ns: time_to_nanos(&req.source_stamp),
         };
-        match self.store.insert(&record) {
-            Ok(id) => AddExperienceResponse {
-                ok: true,
-                error: String::new(),
-                id: id as u64,
-            },
+        match self.store.insert_once(&record, &req.request_token) {
+            Ok(done) => {
+                if done.repeated {
+                    tracing::debug!(
+                        token = %req.request_token,
+                        id = done.id,
+                        "AddExperience repeated: answered with the stored record"
+                    );
+                }
+                AddExperienceResponse {
+                    ok: true,
+                    error: String::new(),
+                    id: done.id as u64,
+                }
+            }
             Err(e) => AddExperienceResponse {
                 ok: false,
                 error: e.to_string(),

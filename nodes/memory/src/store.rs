@@ -18,8 +18,10 @@ use crate::search::{Hit, KeyIndex, SearchConfig};
 
 /// Value of the `format` meta entry that marks our files.
 pub const STORE_FORMAT: &str = "agent_driver_experience_store";
-/// Schema version written and accepted.
-pub const SCHEMA_VERSION: i64 = 1;
+/// Schema version written. Version 1 files (no request tokens) are upgraded on open.
+pub const SCHEMA_VERSION: i64 = 2;
+/// Longest accepted request token, bytes.
+pub const MAX_REQUEST_TOKEN_LEN: usize = 256;
 
 /// Store failures; each names the file.
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +64,20 @@ pub enum StoreError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A request token is already stored with a different experience.
+    #[error("request_token `{token}` is already stored as experience id {id} with different contents (a token names one experience)")]
+    TokenConflict {
+        /// The token.
+        token: String,
+        /// The record stored under it.
+        id: i64,
+    },
+    /// A request token is longer than [`MAX_REQUEST_TOKEN_LEN`].
+    #[error("request_token is {len} bytes, at most {MAX_REQUEST_TOKEN_LEN} are accepted")]
+    TokenTooLong {
+        /// Its length.
+        len: usize,
+    },
     /// A record to insert is invalid.
     #[error("invalid experience record{}: {source}", index.map(|i| format!(" #{i}")).unwrap_or_default())]
     Record {
@@ -88,6 +104,16 @@ impl Default for OpenOptions {
             history_dim: DEFAULT_HISTORY_DIM,
         }
     }
+}
+
+/// The outcome of [`ExperienceStore::insert_once`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Inserted {
+    /// The record's id.
+    pub id: i64,
+    /// True when the token was already stored: nothing was written and `id` is the
+    /// original record's.
+    pub repeated: bool,
 }
 
 /// Everything of a record except its key, kept in memory to answer queries.
@@ -165,8 +191,17 @@ CREATE TABLE experience (
     driving_plan TEXT NOT NULL,
     trajectory BLOB NOT NULL,
     source_bag TEXT NOT NULL,
-    source_stamp_ns INTEGER NOT NULL
-);";
+    source_stamp_ns INTEGER NOT NULL,
+    request_token TEXT
+);
+CREATE UNIQUE INDEX experience_request_token ON experience (request_token);";
+
+/// Version 1 -> 2: the client-supplied request token, unique (NULL = none; SQLite
+/// treats NULLs as distinct in a unique index, so untokened records never collide).
+const MIGRATE_1_TO_2: &str = "
+ALTER TABLE experience ADD COLUMN request_token TEXT;
+CREATE UNIQUE INDEX experience_request_token ON experience (request_token);
+UPDATE meta SET value = '2' WHERE key = 'schema_version';";
 
 impl ExperienceStore {
     /// Opens (or, if allowed, creates) the store at `path` and loads it into memory.
@@ -211,7 +246,11 @@ impl ExperienceStore {
             .map_err(|e| Self::classify(path, "reading the schema", e))?
             > 0;
         let history_dim = if has_meta {
-            Self::read_meta(&conn, path)?
+            let (history_dim, version) = Self::read_meta(&conn, path)?;
+            if version < SCHEMA_VERSION {
+                Self::migrate(&conn, path, version)?;
+            }
+            history_dim
         } else {
             let tables: i64 = conn
                 .query_row(
@@ -281,7 +320,26 @@ impl ExperienceStore {
         conn.execute_batch("COMMIT;").map_err(err)
     }
 
-    fn read_meta(conn: &Connection, path: &Path) -> Result<usize, StoreError> {
+    /// Upgrades a store of an older schema version in one transaction (all or nothing).
+    fn migrate(conn: &Connection, path: &Path, from: i64) -> Result<(), StoreError> {
+        let err = |source| StoreError::Sqlite {
+            path: path.to_path_buf(),
+            context: "upgrading the schema",
+            source,
+        };
+        // Only 1 -> 2 exists; read_meta refused anything else below SCHEMA_VERSION.
+        debug_assert_eq!(from, 1);
+        conn.execute_batch(&format!("BEGIN IMMEDIATE;{MIGRATE_1_TO_2}COMMIT;"))
+            .map_err(|e| {
+                let _ = conn.execute_batch("ROLLBACK;");
+                err(e)
+            })?;
+        tracing::info!(path = %path.display(), from, to = SCHEMA_VERSION, "experience store schema upgraded");
+        Ok(())
+    }
+
+    /// The history length and schema version from `meta`.
+    fn read_meta(conn: &Connection, path: &Path) -> Result<(usize, i64), StoreError> {
         let get = |key: &str| -> Result<Option<String>, StoreError> {
             conn.query_row("SELECT value FROM meta WHERE key = ?1", [key], |r| r.get(0))
                 .optional()
@@ -296,16 +354,21 @@ impl ExperienceStore {
             other => return Err(corrupt(format!("meta format is {other:?}"))),
         }
         let version = get("schema_version")?;
-        if version.as_deref() != Some(&SCHEMA_VERSION.to_string()) {
-            return Err(corrupt(format!(
-                "schema version {version:?}, this build reads {SCHEMA_VERSION}"
-            )));
-        }
+        let version = match version.as_deref().and_then(|v| v.parse::<i64>().ok()) {
+            Some(v @ 1..=SCHEMA_VERSION) => v,
+            _ => {
+                return Err(corrupt(format!(
+                    "schema version {version:?}, this build reads 1 to {SCHEMA_VERSION}"
+                )))
+            }
+        };
         let dim = get("history_dim")?;
-        dim.as_deref()
+        let dim = dim
+            .as_deref()
             .and_then(|d| d.parse::<usize>().ok())
             .filter(|d| (1..=1000).contains(d))
-            .ok_or_else(|| corrupt(format!("meta history_dim is {dim:?}")))
+            .ok_or_else(|| corrupt(format!("meta history_dim is {dim:?}")))?;
+        Ok((dim, version))
     }
 
     fn load(conn: &Connection, path: &Path, history_dim: usize) -> Result<Loaded, StoreError> {
@@ -363,11 +426,15 @@ impl ExperienceStore {
         Ok(Loaded { index, payloads })
     }
 
-    fn insert_row(conn: &Connection, r: &ExperienceRecord) -> rusqlite::Result<i64> {
+    fn insert_row(
+        conn: &Connection,
+        r: &ExperienceRecord,
+        token: Option<&str>,
+    ) -> rusqlite::Result<i64> {
         let traj: Vec<f64> = r.trajectory.iter().flat_map(|w| [w.x, w.y, w.z]).collect();
         conn.prepare_cached(
             "INSERT INTO experience (ego, goal, history, description, driving_plan, trajectory, \
-             source_bag, source_stamp_ns) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+             source_bag, source_stamp_ns, request_token) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
         )?
         .execute(params![
             f64s_to_blob(&r.key.ego),
@@ -377,9 +444,39 @@ impl ExperienceStore {
             r.driving_plan,
             f64s_to_blob(&traj),
             r.source_bag,
-            r.source_stamp_ns
+            r.source_stamp_ns,
+            token
         ])?;
         Ok(conn.last_insert_rowid())
+    }
+
+    /// The id of the record stored under `token` and whether its contents equal `r`.
+    fn find_token(
+        conn: &Connection,
+        token: &str,
+        r: &ExperienceRecord,
+    ) -> rusqlite::Result<Option<(i64, bool)>> {
+        let traj: Vec<f64> = r.trajectory.iter().flat_map(|w| [w.x, w.y, w.z]).collect();
+        conn.prepare_cached(
+            "SELECT id, ego = ?2 AND goal = ?3 AND history = ?4 AND description = ?5 \
+             AND driving_plan = ?6 AND trajectory = ?7 AND source_bag = ?8 \
+             AND source_stamp_ns = ?9 FROM experience WHERE request_token = ?1",
+        )?
+        .query_row(
+            params![
+                token,
+                f64s_to_blob(&r.key.ego),
+                f64s_to_blob(&r.key.goal),
+                f64s_to_blob(&r.key.history),
+                r.description,
+                r.driving_plan,
+                f64s_to_blob(&traj),
+                r.source_bag,
+                r.source_stamp_ns
+            ],
+            |row| Ok((row.get(0)?, row.get(1)?)),
+        )
+        .optional()
     }
 
     fn remember(&self, id: i64, r: &ExperienceRecord) {
@@ -407,13 +504,73 @@ impl ExperienceStore {
             })?;
         let conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
         // Autocommit: the statement is its own transaction, synced before it returns.
-        let id = Self::insert_row(&conn, r).map_err(|source| StoreError::Sqlite {
+        let id = Self::insert_row(&conn, r, None).map_err(|source| StoreError::Sqlite {
             path: self.path.clone(),
             context: "inserting an experience",
             source,
         })?;
         self.remember(id, r);
         Ok(id)
+    }
+
+    /// Inserts one record under the client's request `token`, at most once: when the
+    /// token is already stored nothing is written and the original id comes back
+    /// (`repeated`), so a re-delivered or retried request is answered like the first
+    /// one. The same token with other contents is [`StoreError::TokenConflict`]. An
+    /// empty token is a plain [`ExperienceStore::insert`]. Durable and visible to the
+    /// next search when it returns, like `insert`.
+    pub fn insert_once(&self, r: &ExperienceRecord, token: &str) -> Result<Inserted, StoreError> {
+        if token.is_empty() {
+            return self.insert(r).map(|id| Inserted {
+                id,
+                repeated: false,
+            });
+        }
+        if token.len() > MAX_REQUEST_TOKEN_LEN {
+            return Err(StoreError::TokenTooLong { len: token.len() });
+        }
+        r.validate(self.history_dim)
+            .map_err(|source| StoreError::Record {
+                index: None,
+                source,
+            })?;
+        let sql = |context| {
+            move |source| StoreError::Sqlite {
+                path: self.path.clone(),
+                context,
+                source,
+            }
+        };
+        // The lookup and the insert run under the one connection lock, so two copies of
+        // a request in flight at once are serialised; the unique index backs this up.
+        let conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        let found = |conn: &Connection| -> Result<Option<Inserted>, StoreError> {
+            match Self::find_token(conn, token, r).map_err(sql("looking up a request token"))? {
+                Some((id, true)) => Ok(Some(Inserted { id, repeated: true })),
+                Some((id, false)) => Err(StoreError::TokenConflict {
+                    token: token.to_string(),
+                    id,
+                }),
+                None => Ok(None),
+            }
+        };
+        if let Some(done) = found(&conn)? {
+            return Ok(done);
+        }
+        match Self::insert_row(&conn, r, Some(token)) {
+            Ok(id) => {
+                self.remember(id, r);
+                Ok(Inserted {
+                    id,
+                    repeated: false,
+                })
+            }
+            Err(e) if e.sqlite_error_code() == Some(rusqlite::ErrorCode::ConstraintViolation) => {
+                // Another connection to the file stored it meanwhile.
+                found(&conn)?.ok_or_else(|| sql("inserting an experience")(e))
+            }
+            Err(e) => Err(sql("inserting an experience")(e)),
+        }
     }
 
     /// Inserts many records in one transaction (all or none); returns their ids.
@@ -434,7 +591,7 @@ impl ExperienceStore {
         let tx = conn.transaction().map_err(err)?;
         let mut ids = Vec::with_capacity(records.len());
         for r in records {
-            ids.push(Self::insert_row(&tx, r).map_err(err)?);
+            ids.push(Self::insert_row(&tx, r, None).map_err(err)?);
         }
         tx.commit().map_err(err)?;
         for (id, r) in ids.iter().zip(records) {
@@ -547,6 +704,176 @@ mod tests {
         assert_eq!(hits[0].payload.description, want.description);
         assert_eq!(hits[0].payload.trajectory, want.trajectory);
         assert_eq!(hits[0].payload.source_stamp_ns, want.source_stamp_ns);
+    }
+
+    #[test]
+    fn a_repeated_token_gets_the_original_id_and_no_second_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.sqlite");
+        let store = create(&path);
+        let first = store.insert_once(&record(1.0), "tok-a").unwrap();
+        assert!(!first.repeated);
+        let other = store.insert_once(&record(2.0), "tok-b").unwrap();
+        assert_ne!(other.id, first.id);
+        let again = store.insert_once(&record(1.0), "tok-a").unwrap();
+        assert_eq!(
+            again,
+            Inserted {
+                id: first.id,
+                repeated: true
+            }
+        );
+        assert_eq!(store.len(), 2);
+        // Untokened inserts are never deduplicated (NULLs are distinct in the index).
+        store.insert_once(&record(3.0), "").unwrap();
+        store.insert_once(&record(3.0), "").unwrap();
+        assert_eq!(store.len(), 4);
+        drop(store);
+        // The token is durable: a restarted store answers a repeat the same way.
+        let store = ExperienceStore::open(&path, OpenOptions::default()).unwrap();
+        assert_eq!(
+            store.insert_once(&record(1.0), "tok-a").unwrap(),
+            Inserted {
+                id: first.id,
+                repeated: true
+            }
+        );
+        assert_eq!(store.len(), 4);
+    }
+
+    #[test]
+    fn a_token_reused_for_other_contents_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = create(&dir.path().join("x.sqlite"));
+        let first = store.insert_once(&record(1.0), "tok").unwrap();
+        let mut changed = record(1.0);
+        changed.driving_plan = "STOP".into();
+        let err = store.insert_once(&changed, "tok").unwrap_err();
+        assert!(
+            matches!(&err, StoreError::TokenConflict { token, id } if token == "tok" && *id == first.id),
+            "{err:?}"
+        );
+        assert!(
+            err.to_string().contains("already stored as experience id"),
+            "{err}"
+        );
+        let long = "x".repeat(MAX_REQUEST_TOKEN_LEN + 1);
+        assert!(matches!(
+            store.insert_once(&record(2.0), &long),
+            Err(StoreError::TokenTooLong { len }) if len == MAX_REQUEST_TOKEN_LEN + 1
+        ));
+        assert_eq!(store.len(), 1);
+    }
+
+    #[test]
+    fn the_unique_index_backs_the_token() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.sqlite");
+        let store = create(&path);
+        store.insert_once(&record(1.0), "tok").unwrap();
+        let conn = store.conn.lock().unwrap();
+        let err = ExperienceStore::insert_row(&conn, &record(1.0), Some("tok")).unwrap_err();
+        assert_eq!(
+            err.sqlite_error_code(),
+            Some(rusqlite::ErrorCode::ConstraintViolation)
+        );
+    }
+
+    /// The version-1 schema exactly as the previous build wrote it.
+    const SCHEMA_V1: &str = "
+        CREATE TABLE meta (key TEXT PRIMARY KEY NOT NULL, value TEXT NOT NULL);
+        CREATE TABLE experience (
+            id INTEGER PRIMARY KEY AUTOINCREMENT,
+            ego BLOB NOT NULL, goal BLOB NOT NULL, history BLOB NOT NULL,
+            description TEXT NOT NULL, driving_plan TEXT NOT NULL, trajectory BLOB NOT NULL,
+            source_bag TEXT NOT NULL, source_stamp_ns INTEGER NOT NULL);
+        INSERT INTO meta VALUES ('format', 'agent_driver_experience_store'),
+            ('schema_version', '1'), ('history_dim', '10');";
+
+    #[test]
+    fn a_version_1_store_opens_and_is_upgraded() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v1.sqlite");
+        {
+            let conn = Connection::open(&path).unwrap();
+            conn.execute_batch("PRAGMA journal_mode=WAL;").unwrap();
+            conn.execute_batch(SCHEMA_V1).unwrap();
+            let r = record(7.0);
+            let traj: Vec<f64> = r.trajectory.iter().flat_map(|w| [w.x, w.y, w.z]).collect();
+            for _ in 0..2 {
+                conn.execute(
+                    "INSERT INTO experience (ego, goal, history, description, driving_plan, \
+                     trajectory, source_bag, source_stamp_ns) VALUES (?1,?2,?3,?4,?5,?6,?7,?8)",
+                    params![
+                        f64s_to_blob(&r.key.ego),
+                        f64s_to_blob(&r.key.goal),
+                        f64s_to_blob(&r.key.history),
+                        r.description,
+                        r.driving_plan,
+                        f64s_to_blob(&traj),
+                        r.source_bag,
+                        r.source_stamp_ns
+                    ],
+                )
+                .unwrap();
+            }
+        }
+        let store = ExperienceStore::open(&path, OpenOptions::default()).unwrap();
+        assert_eq!(store.len(), 2, "the old records are kept");
+        let hit = &store
+            .search(&record(7.0).key, 1, &SearchConfig::default())
+            .unwrap()[0];
+        assert_eq!(hit.payload, {
+            let r = record(7.0);
+            Payload {
+                description: r.description,
+                driving_plan: r.driving_plan,
+                trajectory: r.trajectory,
+                source_bag: r.source_bag,
+                source_stamp_ns: r.source_stamp_ns,
+            }
+        });
+        let first = store.insert_once(&record(8.0), "tok").unwrap();
+        assert_eq!(first.id, 3);
+        assert!(store.insert_once(&record(8.0), "tok").unwrap().repeated);
+        drop(store);
+        let conn = Connection::open(&path).unwrap();
+        let version: String = conn
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'schema_version'",
+                [],
+                |r| r.get(0),
+            )
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION.to_string());
+        let tokens: Vec<Option<String>> = conn
+            .prepare("SELECT request_token FROM experience ORDER BY id")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(tokens, [None, None, Some("tok".to_string())]);
+        drop(conn);
+        // Opening the upgraded file again changes nothing.
+        let store = ExperienceStore::open(&path, OpenOptions::default()).unwrap();
+        assert_eq!(store.len(), 3);
+    }
+
+    #[test]
+    fn a_store_of_a_newer_schema_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.sqlite");
+        drop(create(&path));
+        Connection::open(&path)
+            .unwrap()
+            .execute(
+                "UPDATE meta SET value = '3' WHERE key = 'schema_version'",
+                [],
+            )
+            .unwrap();
+        let err = ExperienceStore::open(&path, OpenOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("this build reads 1 to 2"), "{err}");
     }
 
     #[test]

@@ -314,10 +314,25 @@ async fn added_experience_is_returned_by_the_next_query() {
             sec: 12,
             nanosec: 5,
         },
+        request_token: "live:12.000000005".into(),
     };
     let resp = mem.add(&add);
     assert!(resp.ok, "{}", resp.error);
     assert_eq!(resp.id, 5);
+    // The same request again (a re-delivery or a retry): the original reply, no record.
+    assert_eq!(mem.add(&add), resp);
+    assert_eq!(mem.store().len(), 5);
+    // The token with other contents: refused, naming the stored record.
+    let mut reused = add.clone();
+    reused.driving_plan = "MOVE FORWARD".into();
+    let r = mem.add(&reused);
+    assert!(!r.ok);
+    assert!(
+        r.error
+            .contains("request_token `live:12.000000005` is already stored as experience id 5"),
+        "{}",
+        r.error
+    );
     let mut q = query();
     q.ego_state = ego;
     q.rerank = false;

@@ -1,6 +1,9 @@
 //! Durability of `AddExperience`: the service is SIGKILLed in the middle of a stream of
 //! inserts, restarted, and every acknowledged record must be there — in the file and in
-//! the answers of the restarted service.
+//! the answers of the restarted service. And exactly once: 4 clients with 4 calls in
+//! flight each stream tokened inserts through 5 SIGKILLs and restarts, retrying what was
+//! not answered with the same token; every experience ends up stored once, under the
+//! id every one of its acknowledgements named (docs/memory.md, "Exactly once").
 //!
 //! Starts DDS participants, so it is ignored by a plain `cargo test`; run it inside a
 //! private network namespace:
@@ -25,8 +28,14 @@ const DOMAIN: u16 = 57;
 const KILL_AFTER_ACKS: usize = 25;
 
 fn env() -> RosEnv {
+    env_on(DOMAIN)
+}
+
+/// The test's ROS environment on `domain` (each test that starts the service has its own,
+/// as the tests of this file run at once).
+fn env_on(domain: u16) -> RosEnv {
     RosEnv::from_lookup(|k| match k {
-        "ROS_DOMAIN_ID" => Some(DOMAIN.to_string()),
+        "ROS_DOMAIN_ID" => Some(domain.to_string()),
         "ROS_AUTOMATIC_DISCOVERY_RANGE" => Some("LOCALHOST".into()),
         _ => None,
     })
@@ -39,6 +48,11 @@ fn commonsense_dir() -> PathBuf {
 
 /// Starts the service binary and waits for its readiness line.
 async fn start_service(store: &Path) -> Child {
+    start_service_logging(store, Stdio::inherit(), DOMAIN).await
+}
+
+/// [`start_service`] on `domain` with the service's stderr (its log) sent to `stderr`.
+async fn start_service_logging(store: &Path, stderr: Stdio, domain: u16) -> Child {
     let mut child = Command::new(env!("CARGO_BIN_EXE_memory_service"))
         .args([
             "--ros-args".to_string(),
@@ -49,9 +63,10 @@ async fn start_service(store: &Path) -> Child {
             "-p".into(),
             format!("commonsense.dir:={}", commonsense_dir().display()),
         ])
-        .env("ROS_DOMAIN_ID", DOMAIN.to_string())
+        .env("ROS_DOMAIN_ID", domain.to_string())
         .env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         .stdout(Stdio::piped())
+        .stderr(stderr)
         .kill_on_drop(true)
         .spawn()
         .expect("memory_service starts");
@@ -99,6 +114,7 @@ fn add_request(i: usize) -> AddExperienceRequest {
             sec: i as i32,
             nanosec: 0,
         },
+        request_token: String::new(),
     }
 }
 
@@ -300,4 +316,190 @@ async fn bad_store_or_rules_stop_start_up_with_a_clear_error() {
     .await;
     assert_eq!(code, Some(1), "{err}");
     assert!(err.contains("unknown commonsense set `snow`"), "{err}");
+}
+
+/// Clients, lanes (calls in flight) per client, experiences per client.
+const CLIENTS: usize = 4;
+const LANES: usize = 4;
+const PER_CLIENT: usize = 80;
+/// SIGKILLs, each after this many more acknowledgements.
+const KILLS: usize = 5;
+const ACKS_PER_KILL: usize = 40;
+/// Domain of the streaming test (DOMAIN + 1 is the start-up failure test's).
+const STREAM_DOMAIN: u16 = DOMAIN + 2;
+
+/// What the clients saw, shared by their lanes.
+#[derive(Default)]
+struct Streams {
+    /// Experiences not sent yet or to be sent again, per client (index into its tokens).
+    todo: Vec<std::collections::VecDeque<usize>>,
+    /// Acknowledged token -> every id it was acknowledged with.
+    acked: std::collections::BTreeMap<String, Vec<u64>>,
+    /// Token -> how many times a client sent it.
+    sends: std::collections::BTreeMap<String, usize>,
+    /// Acknowledgements so far (repeats included).
+    acks: usize,
+}
+
+fn stream_request(client: usize, k: usize) -> (String, AddExperienceRequest) {
+    let token = format!("durability:c{client}:k{k}");
+    let i = client * 10_000 + k;
+    let mut req = add_request(i);
+    req.description = token.clone();
+    req.request_token = token.clone();
+    (token, req)
+}
+
+/// One lane: sends its client's next experience, waits for the answer, and puts the
+/// experience back to be sent again (same token) when no answer came.
+async fn lane(
+    client: usize,
+    add: std::sync::Arc<agent_driver_runtime::RosServiceClient<AddExperience>>,
+    streams: std::sync::Arc<std::sync::Mutex<Streams>>,
+) {
+    loop {
+        let Some(k) = streams.lock().unwrap().todo[client].pop_front() else {
+            return;
+        };
+        let (token, req) = stream_request(client, k);
+        *streams
+            .lock()
+            .unwrap()
+            .sends
+            .entry(token.clone())
+            .or_default() += 1;
+        match add.call(req, Duration::from_secs(3)).await {
+            Ok(resp) => {
+                assert!(resp.ok, "insert {token} refused: {}", resp.error);
+                let mut s = streams.lock().unwrap();
+                s.acked.entry(token).or_default().push(resp.id);
+                s.acks += 1;
+            }
+            // Killed (or restarting) service: an application retry, with the same token.
+            Err(_) => streams.lock().unwrap().todo[client].push_back(k),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+#[ignore = "starts DDS: run under netns-run with --ignored"]
+async fn concurrent_streams_through_repeated_sigkill_store_each_request_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let store_path = dir.path().join("experience.sqlite");
+    // DURABILITY_LOG=/some/prefix keeps each service generation's log as prefix.<n>.
+    let log_path = std::env::var("DURABILITY_LOG").ok();
+    let log = |gen: usize| match &log_path {
+        Some(p) => Stdio::from(std::fs::File::create(format!("{p}.{gen}")).unwrap()),
+        None => Stdio::null(),
+    };
+    let mut service = start_service_logging(&store_path, log(0), STREAM_DOMAIN).await;
+    let streams = std::sync::Arc::new(std::sync::Mutex::new(Streams {
+        todo: (0..CLIENTS).map(|_| (0..PER_CLIENT).collect()).collect(),
+        ..Streams::default()
+    }));
+    let mut nodes = Vec::new();
+    let mut adds = Vec::new();
+    for c in 0..CLIENTS {
+        let node = RosNode::builder(&format!("durability_stream_{c}"))
+            .args(RosArgs::parse(["durability"]).unwrap().0)
+            .env(env_on(STREAM_DOMAIN))
+            .handle_signals(false)
+            .build()
+            .unwrap();
+        for _ in 0..LANES {
+            let add = std::sync::Arc::new(
+                node.service_client::<AddExperience>("/agent_driver/memory/add_experience")
+                    .unwrap(),
+            );
+            add.wait_for_service(Duration::from_secs(20)).await.unwrap();
+            adds.push((c, add));
+        }
+        nodes.push(node);
+    }
+    // All lanes start together, so each kill lands with 16 calls in flight.
+    let lanes: Vec<_> = adds
+        .into_iter()
+        .map(|(c, add)| tokio::spawn(lane(c, add, streams.clone())))
+        .collect();
+    for kill in 1..=KILLS {
+        let target = streams.lock().unwrap().acks + ACKS_PER_KILL;
+        loop {
+            let (acks, left) = {
+                let s = streams.lock().unwrap();
+                (s.acks, s.todo.iter().map(|t| t.len()).sum::<usize>())
+            };
+            if acks >= target {
+                break;
+            }
+            assert!(
+                left > 0,
+                "the streams ran out before kill {kill} (raise PER_CLIENT)"
+            );
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        // Vary where in the stream the kill lands.
+        tokio::time::sleep(Duration::from_millis(7 * kill as u64)).await;
+        service.start_kill().unwrap();
+        let status = service.wait().await.unwrap();
+        assert_eq!(status.signal(), Some(9), "the service died of SIGKILL");
+        service = start_service_logging(&store_path, log(kill), STREAM_DOMAIN).await;
+    }
+    for l in lanes {
+        tokio::time::timeout(Duration::from_secs(120), l)
+            .await
+            .expect("the streams finish")
+            .unwrap();
+    }
+    service.start_kill().unwrap();
+    let _ = service.wait().await;
+
+    let s = streams.lock().unwrap();
+    let store = ExperienceStore::open(&store_path, OpenOptions::default()).unwrap();
+    let mut rows: std::collections::BTreeMap<String, Vec<i64>> = Default::default();
+    for c in 0..CLIENTS {
+        for k in 0..PER_CLIENT {
+            let (token, _) = stream_request(c, k);
+            let key = key(c * 10_000 + k);
+            let hits = store.search(&key, 8, &SearchConfig::default()).unwrap();
+            for h in hits.iter().filter(|h| h.hit.distance == 0.0) {
+                assert_eq!(h.payload.description, token);
+                rows.entry(token.clone()).or_default().push(h.hit.id);
+            }
+        }
+    }
+    let mut duplicated = Vec::new();
+    let mut lost = Vec::new();
+    for (token, ids) in &s.acked {
+        match rows.get(token) {
+            None => lost.push(token.clone()),
+            Some(r) if r.len() > 1 => duplicated.push(format!(
+                "{token}: stored as {r:?}, acknowledged as {ids:?}, sent {} times",
+                s.sends[token]
+            )),
+            Some(r) => assert!(
+                ids.iter().all(|&id| id == r[0] as u64),
+                "{token}: stored as {r:?} but acknowledged as {ids:?}"
+            ),
+        }
+    }
+    eprintln!(
+        "{} tokens acknowledged ({} acks), {} sends, {} records, {} duplicated, {} lost",
+        s.acked.len(),
+        s.acks,
+        s.sends.values().sum::<usize>(),
+        store.len(),
+        duplicated.len(),
+        lost.len()
+    );
+    for d in &duplicated {
+        eprintln!("DUP {d}");
+    }
+    assert_eq!(
+        s.acked.len(),
+        CLIENTS * PER_CLIENT,
+        "every experience was acknowledged"
+    );
+    assert!(lost.is_empty(), "lost: {lost:?}");
+    assert!(duplicated.is_empty(), "duplicated: {duplicated:#?}");
+    drop(nodes);
 }

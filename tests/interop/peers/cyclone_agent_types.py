@@ -249,6 +249,7 @@ class AddExperience_Request(IdlStruct, typename="agent_driver_msgs::srv::dds_::A
     trajectory: t.sequence[Point] = _empty()
     source_bag: str = ""
     source_stamp: Time = field(default_factory=Time)
+    request_token: str = ""
 
 
 @dataclass
