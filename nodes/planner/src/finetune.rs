@@ -11,8 +11,8 @@ use agent_driver_tools::{Frame, ToolParams};
 use crate::ego::EgoState;
 use crate::embedded::{cot_text, notable_objects, EmbeddedParams, SeenObject};
 use crate::motion::{waypoints_text, Waypoints};
-use crate::openai::motion_prompt;
 use crate::plan::DrivingPlan;
+use crate::prompts::motion_prompt;
 
 /// What the embedded tool stage gathers on a frame: the perception text of the prompt
 /// and the objects the chain of thought reasons about.
@@ -90,8 +90,7 @@ pub fn motion_answer(future: &Waypoints, tf: TextFrame) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ego::{Goal, OdomSample};
-    use agent_driver_tools::frame::{Object, Vec2};
+    use agent_driver_tools::frame::Vec2;
 
     fn ego(v: f64) -> EgoState {
         EgoState::straight_ahead(v)

@@ -29,6 +29,7 @@ pub mod motion;
 pub mod openai;
 pub mod output;
 pub mod plan;
+pub mod prompts;
 pub mod reflect;
 pub mod safety;
 pub mod sync;

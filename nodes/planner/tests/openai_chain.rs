@@ -11,7 +11,7 @@ use agent_driver_planner::chain::{
     plan_frame, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, FrameOutcome, LlmFailure,
     Reasoner, Role, Services, Source, Stage, StageDeadlines,
 };
-use agent_driver_planner::ego::{EgoState, Goal, OdomSample};
+use agent_driver_planner::ego::EgoState;
 use agent_driver_planner::motion::{check_plausible, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output::plan_result;

@@ -6,7 +6,6 @@ use serde_json::Value;
 
 use super::*;
 use crate::access::{AccessError, BoxFuture, BuiltinRules, LocalTools, ToolReply};
-use crate::ego::{Goal, OdomSample};
 use crate::embedded::EmbeddedParams;
 use crate::motion::{check_plausible, comfortable_stop};
 use crate::reflect::reflect;

@@ -2,7 +2,6 @@
 
 use super::motion::*;
 use super::*;
-use crate::ego::{Goal, OdomSample};
 
 fn ego(v: f64) -> EgoState {
     EgoState::straight_ahead(v)
