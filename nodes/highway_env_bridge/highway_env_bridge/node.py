@@ -400,6 +400,22 @@ class GraphBridge:
         finally:
             self.memory_keys.clear()
 
+    def _add_experience(self, req, attempts: int = 3, timeout: float = 10.0):
+        """One AddExperience call, sent again (the same request, so the same
+        ``request_token``) when no answer came, e.g. memory_service was restarted: the
+        token makes the retry store the experience once. None when no attempt was answered."""
+        for attempt in range(attempts):
+            if attempt and not self.add_experience.wait_for_service(timeout_sec=5.0):
+                continue
+            future = self.add_experience.call_async(req)
+            end = time.monotonic() + timeout
+            while not future.done() and time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.05)
+            if future.done():
+                return future.result()
+            self.add_experience.remove_pending_request(future)
+        return None
+
     def _learn(self, kfs: list, record: dict) -> None:
         from .learning import experiences_of
 
@@ -411,13 +427,12 @@ class GraphBridge:
         # the trace of the last keyframe may still be on its way
         self._spin_for(0.2)
         for req in experiences_of(kfs, record, self.memory_keys):
-            future = self.add_experience.call_async(req)
-            end = time.monotonic() + 10.0
-            while not future.done() and time.monotonic() < end:
-                self.executor.spin_once(timeout_sec=0.05)
-            r = future.result() if future.done() else None
+            r = self._add_experience(req)
             if r is not None and r.ok:
                 added += 1
+            elif r is not None:
+                print(f"highway_env_bridge: experience {req.request_token} refused: {r.error}",
+                      file=sys.stderr, flush=True)
         if added:  # an episode of experience only when something was stored
             self.experiences += 1
         print(f"highway_env_bridge: learnt {added} keyframes of seed {record['seed']}",

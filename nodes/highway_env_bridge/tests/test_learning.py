@@ -50,3 +50,51 @@ def test_the_token_does_not_depend_on_the_episode_position_in_the_run():
     assert not {r.request_token for r in first} & {
         r.request_token for r in requests(1_600_000_000 * 10**9, "hw_l3_d1_s7", variant="idm")}
     assert all(len(r.request_token.encode()) <= 256 for r in first)
+
+
+class _Future:
+    def __init__(self, answer):
+        self.answer = answer
+
+    def done(self):
+        return self.answer is not None
+
+    def result(self):
+        return self.answer
+
+
+class _Client:
+    """An AddExperience client whose first `lost` calls are never answered."""
+
+    def __init__(self, lost):
+        self.lost, self.sent, self.removed = lost, [], []
+
+    def call_async(self, req):
+        self.sent.append(req)
+        return _Future(None if len(self.sent) <= self.lost else f"answer to {req}")
+
+    def remove_pending_request(self, future):
+        self.removed.append(future)
+
+    def wait_for_service(self, timeout_sec):
+        return True
+
+
+def _bridge(client):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(add_experience=client,
+                           executor=SimpleNamespace(spin_once=lambda timeout_sec: None))
+
+
+def test_an_unanswered_learning_call_is_sent_again_with_the_same_request():
+    from highway_env_bridge.node import GraphBridge
+
+    client = _Client(lost=2)
+    r = GraphBridge._add_experience(_bridge(client), "req-1", attempts=3, timeout=0.01)
+    assert r == "answer to req-1"
+    # the same request object each time: the same request_token, stored once by the service
+    assert client.sent == ["req-1"] * 3 and len(client.removed) == 2
+    client = _Client(lost=5)
+    assert GraphBridge._add_experience(_bridge(client), "req-2", attempts=3, timeout=0.01) is None
+    assert len(client.sent) == 3
