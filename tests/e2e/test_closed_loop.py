@@ -127,8 +127,12 @@ def test_learning_adds_each_finished_episode_to_the_runs_own_memory(tmp_path):
     [store] = list((out / "planner").rglob("experience.sqlite"))
     with sqlite3.connect(f"file:{store}?mode=ro", uri=True) as db:
         (n,) = db.execute("select count(*) from experience").fetchone()
+        # each under its own request_token (docs/memory.md, "Exactly once")
+        (tokened,) = db.execute("select count(distinct request_token) from experience "
+                                "where request_token like 'highway-env:planner:%:kf%'").fetchone()
     # 8 keyframes each, the first 2 with 3 s of driven future, for every successful episode
     assert n == 2 * sum(r["outcome"] == "success" for r in rows), (n, rows)
+    assert tokened == n, (tokened, n)
     assert "planner learning: 0-4 exp" in proc.stdout
 
 
