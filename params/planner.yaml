@@ -1,4 +1,7 @@
-# planner parameters (docs/planner.md explains each one and the ablation switches).
+# planner parameters: every one, at its default (agent_driver_planner::config::PlannerParams
+# and the llm.* section are their one source; docs/planner.md has the table and explains
+# the ablation switches; `agent_driver params-doc --check` fails when this file and the
+# schema differ, and a name the planner does not declare here stops it at start-up).
 planner:
   ros__parameters:
     reasoner: embedded            # embedded (offline, deterministic) | openai (llm.* below)
@@ -19,12 +22,12 @@ planner:
       memory_timeout_ms: 800      # one QueryMemory call
       retry_after_ms: 2000        # a failed service is skipped this long (in-process fallback)
     stages:                       # the paper's ablations: switch a stage off
-      tool_library: true
+      tools: true
       commonsense: true
       experience: true
       chain_of_thought: true
       task_plan: true
-      self_reflection: true
+      reflection: true
     memory:
       top_k: 3
       rerank: false               # ask memory_service to re-rank with its LLM
@@ -36,8 +39,8 @@ planner:
       max_lateral_jump: 2.5
     embedded:
       experience_weight: 0.5      # weight of the retrieved path at score 1
-      headway: 1.4                # IDM time headway behind a leader, s
-      min_gap: 3.0                # IDM standstill gap, m
+      idm_headway: 1.4            # IDM time headway behind a leader, s
+      idm_min_gap: 3.0            # IDM standstill gap, m
     openai:                       # the openai reasoner (reasoner: openai)
       protocol: all_at_once       # all_at_once: every schema in one call, <= 4 calls a frame | per_module: the reference's YES/NO per module
       max_tool_calls: 6           # tool calls executed per frame at most
@@ -51,3 +54,6 @@ planner:
       request_timeout_s: 30.0
       deadline_s: 60.0
       max_retries: 3
+      backoff_initial_s: 0.5
+      backoff_max_s: 8.0
+      max_concurrency: 4

@@ -166,7 +166,7 @@ impl Variant {
     /// The variant's own `-p` rules for the graph.
     pub fn rules(self) -> &'static [&'static str] {
         match self {
-            Variant::NoReflection => &["planner:stages.self_reflection:=false"],
+            Variant::NoReflection => &["planner:stages.reflection:=false"],
             Variant::NoMemory => &[
                 "planner:stages.experience:=false",
                 "planner:stages.commonsense:=false",
@@ -1222,7 +1222,7 @@ mod tests {
         assert!(!Variant::IdmMobil.uses_graph());
         assert_eq!(
             Variant::NoReflection.rules(),
-            ["planner:stages.self_reflection:=false"]
+            ["planner:stages.reflection:=false"]
         );
         assert_eq!(
             Variant::NoMemory.rules(),

@@ -48,6 +48,7 @@ pub fn nodes() -> Vec<NodeSchema> {
     use agent_driver_map_adapter::MapAdapterParams;
     use agent_driver_memory::MemoryServiceParams;
     use agent_driver_occupancy_adapter::OccupancyAdapterParams;
+    use agent_driver_planner::config::PlannerParams;
     use agent_driver_prediction_adapter::PredictionAdapterParams;
     use agent_driver_runtime::llm_params;
     use agent_driver_tool_server::ToolServerParams;
@@ -65,7 +66,13 @@ pub fn nodes() -> Vec<NodeSchema> {
         ("llm.deadline_s", json!(10.0)),
         ("llm.max_retries", json!(1)),
     ];
+    let mut planner = of::<PlannerParams>("params/planner.yaml");
+    planner.schema = planner
+        .schema
+        .with(llm_params::schema("llm"))
+        .expect("llm.* does not clash with the planner's own names");
     vec![
+        planner,
         of::<DetectionAdapterParams>("params/detection_adapter.yaml"),
         of::<PredictionAdapterParams>("params/prediction_adapter.yaml"),
         of::<OccupancyAdapterParams>("params/occupancy_adapter.yaml"),
@@ -198,6 +205,11 @@ mod tests {
                 .any(|e| e.starts_with(&format!("{}: missing", p.name))),
             "{e:?}"
         );
+    }
+
+    #[test]
+    fn planner_yaml_matches_its_schema() {
+        check("planner");
     }
 
     #[test]

@@ -20,120 +20,29 @@ use agent_driver_interfaces::autoware_planning_msgs::msg::Trajectory;
 use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
 use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
-use agent_driver_planner::chain::{
-    plan_frame, ChainConfig, FrameInputs, Reasoner, Services, StageDeadlines, StageSwitches,
-};
+use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::config::PlannerParams;
 use agent_driver_planner::ego::{EgoTracker, OdomSample};
-use agent_driver_planner::embedded::EmbeddedParams;
 use agent_driver_planner::frames::{
     ego_or_standstill, GoalCarry, KeyframeQueue, Pushed, QueuePolicy,
 };
-use agent_driver_planner::motion::MotionLimits;
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output;
-use agent_driver_planner::reflect::ReflectionParams;
 use agent_driver_planner::sync::{stamp_ns, Assembler, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
-use agent_driver_runtime::{llm_params, qos, ParamSchema, ParamSpec, RosNode};
+use agent_driver_runtime::params::{self, ParamError};
+use agent_driver_runtime::{llm_params, qos, ParamSchema, RosNode};
 use agent_driver_tools::frame::Vec2;
-use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use anyhow::Context as _;
 
-fn schema() -> ParamSchema {
-    let b = |name: &str, doc: &str| ParamSpec::new(name, true).description(doc);
-    let ms = |name: &str, v: i64, doc: &str| {
-        ParamSpec::new(name, v)
-            .range_i64(0, 600_000)
-            .description(doc)
-    };
-    let schema = ParamSchema::new()
-        .param(
-            ParamSpec::new("reasoner", "embedded")
-                .one_of(&["embedded", "openai"])
-                .description("who answers the reasoning stages"),
-        )
-        .param(
-            ParamSpec::new("text_frame", "paper")
-                .one_of(&["paper", "rep103"])
-                .description("text-layer convention; must match the tool_server's"),
-        )
-        .param(ms(
-            "sync.wait_ms",
-            300,
-            "wait after a keyframe's first part for the rest",
-        ))
-        .param(ParamSpec::new("sync.max_pending", 16_i64).range_i64(1, 1000))
-        .param(
-            ParamSpec::new("queue.policy", "queue")
-                .one_of(&["queue", "skip"])
-                .description(
-                    "frames arriving while one is planned: bounded queue (oldest dropped) or skip",
-                ),
-        )
-        .param(ParamSpec::new("queue.size", 4_i64).range_i64(1, 1000))
-        .param(ms("deadlines.tools_ms", 1500, "all tool calls of a frame"))
-        .param(ms("deadlines.memory_ms", 1000, "the memory query"))
-        .param(ms(
-            "deadlines.reasoning_ms",
-            20_000,
-            "chain of thought and task plan",
-        ))
-        .param(ms("deadlines.motion_ms", 20_000, "the motion plan"))
-        .param(ms(
-            "services.call_timeout_ms",
-            500,
-            "one CallTool / ListTools call",
-        ))
-        .param(ms(
-            "services.memory_timeout_ms",
-            800,
-            "one QueryMemory call",
-        ))
-        .param(ms(
-            "services.retry_after_ms",
-            2000,
-            "a failed service is skipped this long",
-        ))
-        .param(b("stages.tool_library", "tool use"))
-        .param(b("stages.commonsense", "commonsense memory"))
-        .param(b("stages.experience", "experience memory"))
-        .param(b(
-            "stages.chain_of_thought",
-            "notable objects and their effects",
-        ))
-        .param(b("stages.task_plan", "the driving plan"))
-        .param(b(
-            "stages.self_reflection",
-            "collision check and optimisation",
-        ))
-        .param(ParamSpec::new("memory.top_k", 3_i64).range_i64(0, 32))
-        .param(ParamSpec::new("memory.rerank", false))
-        .param(ParamSpec::new("fallback.stop_decel", 2.0).range_f64(0.5, 10.0))
-        .param(ParamSpec::new("limits.max_speed", 40.0).range_f64(1.0, 100.0))
-        .param(ParamSpec::new("limits.max_accel", 12.0).range_f64(0.5, 50.0))
-        .param(ParamSpec::new("limits.max_lateral_jump", 2.5).range_f64(0.1, 20.0))
-        .param(ParamSpec::new("embedded.experience_weight", 0.5).range_f64(0.0, 1.0))
-        .param(ParamSpec::new("embedded.headway", 1.4).range_f64(0.1, 5.0))
-        .param(ParamSpec::new("embedded.min_gap", 3.0).range_f64(0.0, 20.0))
-        .param(
-            ParamSpec::new("openai.protocol", "all_at_once")
-                .one_of(&["all_at_once", "per_module"])
-                .description(
-                    "tool choice: every schema in one call, or the reference's question per module",
-                ),
-        )
-        .param(
-            ParamSpec::new("openai.max_tool_calls", 6_i64)
-                .range_i64(0, 64)
-                .description("tool calls executed per frame at most"),
-        )
-        .param(
-            ParamSpec::new("openai.constrained_motion", true)
-                .description("send the waypoint grammar where the server supports one"),
-        )
-        .param(ParamSpec::new("openai.temperature", 0.0).range_f64(0.0, 2.0));
-    llm_params::declare(schema, "llm")
+/// The node's parameters: [`PlannerParams`] (the one source of their names, defaults,
+/// ranges and descriptions) and the shared `llm.*` section.
+fn schema() -> Result<ParamSchema, ParamError> {
+    Ok(llm_params::declare(
+        ParamSchema::of::<PlannerParams>()?,
+        "llm",
+    ))
 }
 
 /// The reasoner the `reasoner` parameter names; `openai` needs usable `llm.*` parameters.
@@ -157,43 +66,8 @@ fn reasoner(node: &RosNode) -> anyhow::Result<Reasoner> {
 }
 
 fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
-    let ms = |n: &str| -> anyhow::Result<Duration> {
-        Ok(Duration::from_millis(node.param::<i64>(n)? as u64))
-    };
-    let frame: String = node.param("text_frame")?;
-    Ok(ChainConfig {
-        switches: StageSwitches {
-            tools: node.param("stages.tool_library")?,
-            commonsense: node.param("stages.commonsense")?,
-            experience: node.param("stages.experience")?,
-            chain_of_thought: node.param("stages.chain_of_thought")?,
-            task_plan: node.param("stages.task_plan")?,
-            reflection: node.param("stages.self_reflection")?,
-        },
-        deadlines: StageDeadlines {
-            tools: ms("deadlines.tools_ms")?,
-            memory: ms("deadlines.memory_ms")?,
-            reasoning: ms("deadlines.reasoning_ms")?,
-            motion: ms("deadlines.motion_ms")?,
-        },
-        text_frame: TextFrame::parse(&frame).unwrap_or_default(),
-        limits: MotionLimits {
-            max_speed: node.param("limits.max_speed")?,
-            max_accel: node.param("limits.max_accel")?,
-            max_lateral_jump: node.param("limits.max_lateral_jump")?,
-            ..MotionLimits::default()
-        },
-        embedded: EmbeddedParams {
-            experience_weight: node.param("embedded.experience_weight")?,
-            idm_headway: node.param("embedded.headway")?,
-            idm_min_gap: node.param("embedded.min_gap")?,
-            ..EmbeddedParams::default()
-        },
-        reflection: ReflectionParams::default(),
-        top_k: node.param::<i64>("memory.top_k")? as u32,
-        rerank: node.param("memory.rerank")?,
-        stop_decel: node.param("fallback.stop_decel")?,
-    })
+    let p: PlannerParams = params::config(node.params())?;
+    Ok(p.chain_config())
 }
 
 /// Counts what the queue did with a keyframe on `/diagnostics`.
@@ -207,7 +81,7 @@ fn count_push(pushed: Pushed, dropped: &Counter, skipped: &Counter) {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let node = RosNode::builder("planner")
-        .schema(schema())
+        .schema(schema()?)
         .build()
         .context("cannot start planner")?;
     let cfg = config(&node).context("bad planner parameters")?;
