@@ -348,6 +348,62 @@ async fn frame_publisher_waits_and_a_burst_arrives_whole_through_remaps() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "starts DDS: run under netns-run with --ignored"]
+async fn subscriptions_deliver_until_shutdown_and_then_end() {
+    let talker = node("talker", 66, "enhanced", ParamSchema::new(), &[]);
+    let listener = node("listener", 66, "enhanced", ParamSchema::new(), &[]);
+    let out = talker
+        .publisher::<StringMsg>("/chatter", qos::default())
+        .unwrap();
+    // a spawned subscriber hands every message to its closure ...
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    let task = listener
+        .spawn_subscriber::<StringMsg>("/chatter", qos::default(), move |m| {
+            let _ = tx.send(m.data);
+        })
+        .unwrap();
+    // ... and so does a stream on a second subscription
+    let sub = listener
+        .subscription::<StringMsg>("/chatter", qos::default())
+        .unwrap();
+    assert!(
+        out.wait_for_subscribers(2, T).await,
+        "both subscriptions matched"
+    );
+    out.publish(StringMsg { data: "one".into() }).await.unwrap();
+    let got = tokio::time::timeout(T, rx.recv())
+        .await
+        .expect("spawned subscriber got it");
+    assert_eq!(got.as_deref(), Some("one"));
+    let (first, _) = tokio::time::timeout(T, sub.recv_until_shutdown())
+        .await
+        .expect("a message before shutdown")
+        .expect("not shut down yet");
+    assert_eq!(first.data, "one");
+
+    listener.shutdown().trigger();
+    // the spawned task ends, dropping its closure (the channel closes) ...
+    tokio::time::timeout(T, task)
+        .await
+        .expect("the subscriber task ends on shutdown")
+        .unwrap();
+    assert_eq!(rx.recv().await, None);
+    // ... waits and the stream end at once, even with messages still arriving
+    out.publish(StringMsg { data: "two".into() }).await.unwrap();
+    assert!(sub.recv_until_shutdown().await.is_none());
+    assert!(listener
+        .until_shutdown(std::future::pending::<()>())
+        .await
+        .is_none());
+    use futures::StreamExt as _;
+    let rest: Vec<_> = tokio::time::timeout(T, sub.until_shutdown().collect::<Vec<_>>())
+        .await
+        .expect("the stream ends");
+    assert!(rest.is_empty());
+    talker.shutdown().trigger();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "starts DDS: run under netns-run with --ignored"]
 async fn use_sim_time_follows_rosgraph_clock() {
     let sim = node(
         "sim_node",
