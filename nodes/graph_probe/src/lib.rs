@@ -5,27 +5,54 @@
 
 use agent_driver_interfaces::agent_driver_msgs::srv::{CallToolRequest, CallToolResponse};
 use agent_driver_interfaces::std_srvs::srv::{SetBoolRequest, SetBoolResponse};
-use agent_driver_runtime::params::{ParamSchema, ParamSpec};
-use serde::Serialize;
+use agent_driver_params::{doc, Doc, NodeParams};
+use agent_driver_runtime::params::ParamSchema;
+use serde::{Deserialize, Serialize};
 
-/// The probe's parameters.
+/// The probe's parameters: this struct's `Default` is their one source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GraphProbeParams {
+    /// Prefix of each chatter message.
+    pub greeting: String,
+    /// Seconds between chatter messages.
+    pub publish_period: f64,
+    /// `std_srvs/Trigger` service to call at start; empty: none.
+    pub call_service: String,
+    /// How many times to call `call_service`.
+    pub call_count: u32,
+}
+
+impl Default for GraphProbeParams {
+    fn default() -> Self {
+        GraphProbeParams {
+            greeting: "hello".into(),
+            publish_period: 0.1,
+            call_service: String::new(),
+            call_count: 1,
+        }
+    }
+}
+
+impl NodeParams for GraphProbeParams {
+    const NODE: &'static str = "graph_probe";
+
+    fn docs() -> Vec<Doc> {
+        vec![
+            doc("greeting", "prefix of each chatter message"),
+            doc("publish_period", "seconds between chatter messages").range_f64(0.001, 10.0),
+            doc(
+                "call_service",
+                "std_srvs/Trigger service to call at start; empty: none",
+            ),
+            doc("call_count", "how many times to call call_service").range_i64(0, 1000),
+        ]
+    }
+}
+
+/// The probe's parameter declarations, from [`GraphProbeParams`].
 pub fn schema() -> ParamSchema {
-    ParamSchema::new()
-        .param(ParamSpec::new("greeting", "hello").description("prefix of each chatter message"))
-        .param(
-            ParamSpec::new("publish_period", 0.1)
-                .range_f64(0.001, 10.0)
-                .description("seconds between chatter messages"),
-        )
-        .param(
-            ParamSpec::new("call_service", "")
-                .description("std_srvs/Trigger service to call at start; empty: none"),
-        )
-        .param(
-            ParamSpec::new("call_count", 1_i64)
-                .range_i64(0, 1000)
-                .description("how many times to call call_service"),
-        )
+    ParamSchema::of::<GraphProbeParams>().expect("GraphProbeParams is a valid schema")
 }
 
 /// The text of chatter message `n`.
