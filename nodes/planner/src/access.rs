@@ -30,8 +30,25 @@ pub fn poll_ready<F: Future>(f: F) -> F::Output {
 
 /// Why a service could not be used at all (as opposed to a tool saying no).
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct AccessError(pub String);
+pub enum AccessError {
+    /// The stage's deadline had passed before the call.
+    #[error("stage deadline passed")]
+    DeadlinePassed,
+    /// No answer within the time the stage had left.
+    #[error("no answer within {0:?}")]
+    Timeout(std::time::Duration),
+    /// The service failed recently and is not asked again yet.
+    #[error("{why} (not retried for {retry_after:?})")]
+    Skipped {
+        /// Its last failure.
+        why: String,
+        /// How long a failed service is skipped.
+        retry_after: std::time::Duration,
+    },
+    /// The call failed: transport, the client's own timeout, a malformed answer.
+    #[error("{0}")]
+    Failed(String),
+}
 
 /// The answer of one tool call.
 #[derive(Clone, Debug, PartialEq)]

@@ -132,16 +132,30 @@ pub fn repair_prompt(error: &str) -> String {
     format!("Your answer was not valid: {error}. Answer again, exactly in the form asked for.")
 }
 
+/// Why a reasoning reply was rejected.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ReasoningReplyError {
+    /// No `Driving Plan:` line.
+    #[error("no 'Driving Plan:' line")]
+    NoPlanLine,
+    /// The thoughts do not open the reply.
+    #[error("the reply must start with 'Thoughts:'")]
+    NoThoughts,
+    /// The plan line names no plan of the 31.
+    #[error(transparent)]
+    Plan(#[from] crate::plan::PlanParseError),
+}
+
 /// Splits a reasoning reply into its thoughts and the plan text after `Driving Plan:`.
-pub fn split_reasoning(reply: &str) -> Result<(String, String), String> {
+pub fn split_reasoning(reply: &str) -> Result<(String, String), ReasoningReplyError> {
     let lower = reply.to_ascii_lowercase();
     let at = lower
         .rfind("driving plan:")
-        .ok_or_else(|| "no 'Driving Plan:' line".to_string())?;
+        .ok_or(ReasoningReplyError::NoPlanLine)?;
     let thoughts = reply[..at].trim().to_string();
     let plan = reply[at..].lines().next().unwrap_or_default().to_string();
     if !thoughts.starts_with("Thoughts:") {
-        return Err("the reply must start with 'Thoughts:'".into());
+        return Err(ReasoningReplyError::NoThoughts);
     }
     Ok((thoughts, plan))
 }

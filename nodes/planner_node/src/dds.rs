@@ -31,12 +31,13 @@ impl Breaker {
         }
     }
 
-    fn open(&self) -> Option<String> {
+    fn open(&self) -> Option<AccessError> {
         let g = self.failed.lock_or_recover();
         match &*g {
-            Some((t, why)) if t.elapsed() < self.retry_after => {
-                Some(format!("{why} (not retried for {:?})", self.retry_after))
-            }
+            Some((t, why)) if t.elapsed() < self.retry_after => Some(AccessError::Skipped {
+                why: why.clone(),
+                retry_after: self.retry_after,
+            }),
             _ => None,
         }
     }
@@ -82,8 +83,8 @@ impl ToolAccess for DdsTools {
 
     fn list_tools(&self, module: Option<Module>) -> BoxFuture<'_, Result<Vec<Value>, AccessError>> {
         Box::pin(async move {
-            if let Some(why) = self.breaker.open() {
-                return Err(AccessError(why));
+            if let Some(skipped) = self.breaker.open() {
+                return Err(skipped);
             }
             let req = ListToolsRequest {
                 module: module.map(|m| m.name().to_string()).unwrap_or_default(),
@@ -99,7 +100,7 @@ impl ToolAccess for DdsTools {
             });
             self.breaker
                 .record(r.as_ref().map(|_| ()).map_err(Clone::clone));
-            r.map_err(AccessError)
+            r.map_err(AccessError::Failed)
         })
     }
 
@@ -110,8 +111,8 @@ impl ToolAccess for DdsTools {
         arguments: &'a str,
     ) -> BoxFuture<'a, Result<ToolReply, AccessError>> {
         Box::pin(async move {
-            if let Some(why) = self.breaker.open() {
-                return Err(AccessError(why));
+            if let Some(skipped) = self.breaker.open() {
+                return Err(skipped);
             }
             let req = CallToolRequest {
                 frame_stamp: stamp.clone(),
@@ -135,7 +136,7 @@ impl ToolAccess for DdsTools {
                 }
                 Err(e) => {
                     self.breaker.record(Err(e.to_string()));
-                    Err(AccessError(e.to_string()))
+                    Err(AccessError::Failed(e.to_string()))
                 }
             }
         })
@@ -177,13 +178,13 @@ impl MemoryAccess for DdsMemory {
         req: QueryMemoryRequest,
     ) -> BoxFuture<'_, Result<QueryMemoryResponse, AccessError>> {
         Box::pin(async move {
-            if let Some(why) = self.breaker.open() {
-                return Err(AccessError(why));
+            if let Some(skipped) = self.breaker.open() {
+                return Err(skipped);
             }
             let r = self.query.call(req, self.timeout).await;
             self.breaker
                 .record(r.as_ref().map(|_| ()).map_err(|e| e.to_string()));
-            r.map_err(|e| AccessError(e.to_string()))
+            r.map_err(|e| AccessError::Failed(e.to_string()))
         })
     }
 }

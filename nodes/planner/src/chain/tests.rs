@@ -39,7 +39,7 @@ impl ToolAccess for Dead {
         "/agent_driver/call_tool"
     }
     fn list_tools(&self, _m: Option<Module>) -> BoxFuture<'_, Result<Vec<Value>, AccessError>> {
-        Box::pin(async { Err(AccessError("no server".into())) })
+        Box::pin(async { Err(AccessError::Failed("no server".into())) })
     }
     fn call_tool<'a>(
         &'a self,
@@ -47,7 +47,7 @@ impl ToolAccess for Dead {
         _f: &'a str,
         _a: &'a str,
     ) -> BoxFuture<'a, Result<ToolReply, AccessError>> {
-        Box::pin(async { Err(AccessError("no server available".into())) })
+        Box::pin(async { Err(AccessError::Failed("no server available".into())) })
     }
 }
 

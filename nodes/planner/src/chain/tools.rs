@@ -130,7 +130,7 @@ pub async fn with_deadline<T>(
     f: impl Future<Output = Result<T, AccessError>>,
 ) -> Result<T, AccessError> {
     if left.is_zero() {
-        return Err(AccessError("stage deadline passed".into()));
+        return Err(AccessError::DeadlinePassed);
     }
     // outside a runtime (the memory builder's in-process tools) nothing can wait
     if tokio::runtime::Handle::try_current().is_err() {
@@ -138,7 +138,7 @@ pub async fn with_deadline<T>(
     }
     match tokio::time::timeout(left, f).await {
         Ok(r) => r,
-        Err(_) => Err(AccessError(format!("no answer within {left:?}"))),
+        Err(_) => Err(AccessError::Timeout(left)),
     }
 }
 

@@ -11,7 +11,9 @@ use agent_driver_tools::Frame;
 
 use super::tools::llm_tools;
 use super::OpenAiReasoner;
-use super::{reasoning_prompt, repair_prompt, split_reasoning, system_prompt, Exchange};
+use super::{
+    reasoning_prompt, repair_prompt, split_reasoning, system_prompt, Exchange, ReasoningReplyError,
+};
 use crate::access::BoxFuture;
 use crate::chain::tools::{embedded_tools, perception_dump};
 use crate::chain::{
@@ -73,13 +75,13 @@ pub(super) fn trace_reply(stage: Stage, x: &Exchange, trace: &mut Trace) {
 }
 
 /// Asks, parses, and repairs once (if the frame's repair budget allows).
-async fn ask_valid<T>(
+async fn ask_valid<T, E: std::fmt::Display>(
     r: &OpenAiReasoner,
     (stage, motion): (Stage, bool),
     mut messages: Vec<Message>,
     deadline: Instant,
     trace: &mut Trace,
-    parse: impl Fn(&str) -> Result<T, String>,
+    parse: impl Fn(&str) -> Result<T, E>,
 ) -> Result<T, LlmFailure> {
     let mut recorded = 0;
     loop {
@@ -97,11 +99,11 @@ async fn ask_valid<T>(
                 trace.llm.invalid += 1;
                 trace.mark_last_failed();
                 if trace.llm.repairs_left == 0 {
-                    return Err(LlmFailure::Invalid(e));
+                    return Err(LlmFailure::Invalid(e.to_string()));
                 }
                 trace.llm.repairs_left -= 1;
                 messages.push(Message::assistant(x.text.clone()));
-                messages.push(Message::user(repair_prompt(&e)));
+                messages.push(Message::user(repair_prompt(&e.to_string())));
             }
         }
     }
@@ -136,8 +138,8 @@ impl OpenAiReasoner {
                 trace,
                 |t| {
                     let (th, p) = split_reasoning(t)?;
-                    let plan = DrivingPlan::parse(&p).map_err(|e| e.to_string())?;
-                    Ok((th, plan))
+                    let plan = DrivingPlan::parse(&p)?;
+                    Ok::<_, ReasoningReplyError>((th, plan))
                 },
             )
             .await;
@@ -185,7 +187,7 @@ impl OpenAiReasoner {
             msgs,
             deadline,
             trace,
-            |t| parse_motion_plan(t, tf, speed, limits).map_err(|e| e.to_string()),
+            |t| parse_motion_plan(t, tf, speed, limits),
         )
         .await;
         match parsed {
