@@ -63,7 +63,9 @@ def main() -> int:
             line = []
             for w in res.watchers:
                 rows.append({"launch": i, "order": w.order, "latency": w.latency,
-                             "ready": res.ready is not None, "missing": (w.result or {}).get("missing")})
+                             "ready": res.ready, "start": (w.result or {}).get("start"),
+                             "missing": (w.result or {}).get("missing"),
+                             "detail": (w.result or {}).get("detail")})
                 line.append(f"{w.tag} {'never' if w.latency is None else f'{w.latency:+.2f}'}")
             print(f"launch {i:2d} (domain {domain}, stop rc {res.launcher_rc}): " + ", ".join(line), flush=True)
     print(f"\n{args.launches} launches in {time.monotonic() - t_start:.0f} s; per order "

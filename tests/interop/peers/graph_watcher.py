@@ -44,6 +44,7 @@ def main():
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     clients = {}  # node -> (client, future or None)
+    detail = {}  # node -> {"call_sent": wall time of the first ListParameters call, "answer": ...}
     answered = {}  # node -> parameter names answered
     complete = {}
     missing = {}
@@ -61,6 +62,8 @@ def main():
         gaps += [f"pub {t}" for t in spec.get("publishers", []) if t not in pubs]
         gaps += [f"sub {t}" for t in spec.get("subscribers", []) if t not in subs]
         gaps += [f"srv {s}" for s in spec.get("services", []) if s not in srvs]
+        if not gaps:
+            detail.setdefault(name, {}).setdefault("graph", time.time())
         service = f"/{name}/list_parameters"
         if service in srvs and name not in answered:
             client, future = clients.get(name, (None, None))
@@ -69,10 +72,12 @@ def main():
             if future is None:
                 if client.service_is_ready():
                     future = client.call_async(ListParameters.Request(depth=0))
+                    detail.setdefault(name, {}).setdefault("call_sent", time.time())
             elif future.done():
                 result = future.result()
                 if result is not None:
                     answered[name] = set(result.result.names)
+                    detail.setdefault(name, {})["answer"] = time.time()
                 future = None
             clients[name] = (client, future)
         if name not in answered:
@@ -107,6 +112,7 @@ def main():
         "complete": max(complete.values()) if len(complete) == len(want) else None,
         "nodes": complete,
         "missing": missing,
+        "detail": detail,
     }
     print(json.dumps(out), flush=True)
     executor.shutdown()
