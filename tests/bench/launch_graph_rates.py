@@ -78,6 +78,9 @@ def main() -> int:
         mx = f"{max(seen):.2f}" if seen else "-"
         print(f"  {order:8s} {len(ok):3d} of {len(lat):3d} / {len(seen):3d} of {len(lat):3d} / "
               f"{med} s, {mx} s")
+    retried = [(r["launch"], r["order"], n) for r in rows for n, d in (r["detail"] or {}).items()
+               if d.get("retries")]
+    print(f"ListParameters calls sent again after 2 s without an answer: {len(retried)} {retried}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0

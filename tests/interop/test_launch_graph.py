@@ -7,7 +7,9 @@ Every watcher must see, within 5 s of the later of its own start and the graph's
 readiness, all seven node names, each node's topics (publishers and subscriptions) and
 services attributed to that node, its six parameter services, and an answer to
 `ros2 param list` (rcl_interfaces/srv/ListParameters) that lists the expected
-parameters. SIGINT to the launcher then stops every node (exit code 0).
+parameters (a call unanswered after 2 s is sent again, as a user would re-run it:
+see docs/interop.md on a reply lost in the service server). SIGINT to the launcher then
+stops every node (exit code 0).
 
 Before launch_scripts/patches/rustdds-0.15.1-discovery-timestamps.patch, a watcher
 started before the graph missed some nodes' first endpoints for good (0 of 6 runs saw

@@ -6,7 +6,10 @@ each node the topics it publishes and subscribes and the services it serves, as 
 attributes them to that node (through ros_discovery_info). Once a node's
 `list_parameters` service is in the graph it calls it, `ros2 param list`-style
 (rcl_interfaces/srv/ListParameters), and requires an answer that lists the expected
-parameters. Prints one JSON line when everything was seen or at the timeout:
+parameters. A call unanswered after 2 s is sent again, as a user would re-run the
+command: a reply can be lost when the server answers before its reply writer has
+matched the client's reply reader (docs/interop.md); "retries" in the output counts
+those. Prints one JSON line when everything was seen or at the timeout:
 
   {"tag": ..., "start": wall time at process start, "complete": wall time all was seen
    (null if not), "nodes": {node: wall time that node was complete}, "missing": what was
@@ -24,6 +27,8 @@ import os
 import time
 
 START = time.time()
+# A ListParameters call unanswered this long is sent again (see the module doc).
+RETRY_S = 2.0
 
 import rclpy  # noqa: E402  (the start time is taken before the slow imports)
 from rcl_interfaces.srv import ListParameters  # noqa: E402
@@ -45,6 +50,7 @@ def main():
     executor.add_node(node)
     clients = {}  # node -> (client, future or None)
     detail = {}  # node -> {"call_sent": wall time of the first ListParameters call, "answer": ...}
+    sent_at = {}  # node -> monotonic time of the latest call
     answered = {}  # node -> parameter names answered
     complete = {}
     missing = {}
@@ -73,12 +79,18 @@ def main():
                 if client.service_is_ready():
                     future = client.call_async(ListParameters.Request(depth=0))
                     detail.setdefault(name, {}).setdefault("call_sent", time.time())
+                    sent_at[name] = time.monotonic()
             elif future.done():
                 result = future.result()
                 if result is not None:
                     answered[name] = set(result.result.names)
                     detail.setdefault(name, {})["answer"] = time.time()
                 future = None
+            elif time.monotonic() - sent_at[name] > RETRY_S:
+                # as a user re-runs `ros2 param list`; counted, so a lost reply stays visible
+                future = client.call_async(ListParameters.Request(depth=0))
+                sent_at[name] = time.monotonic()
+                detail[name]["retries"] = detail[name].get("retries", 0) + 1
             clients[name] = (client, future)
         if name not in answered:
             gaps.append("list_parameters answer")
