@@ -49,9 +49,11 @@ pub use record::{
     ExperienceKey, ExperienceRecord, RecordError, Waypoint, DEFAULT_HISTORY_DIM, EGO_DIM, GOAL_DIM,
     TRAJECTORY_LEN,
 };
-pub use rerank::{parse_choice, rerank, ChoiceError, RerankItem, RerankOutcome};
+#[cfg(feature = "llm")]
+pub use rerank::rerank;
+pub use rerank::{parse_choice, ChoiceError, RerankItem, RerankOutcome};
 pub use search::{Hit, KeyIndex, SearchConfig, SearchWeights};
-pub use service::{Memory, MemoryConfig, PATH_FALLBACK, PATH_RERANK, PATH_STAGE_ONE};
+pub use service::{Memory, MemoryConfig, Reranker, PATH_FALLBACK, PATH_RERANK, PATH_STAGE_ONE};
 pub use store::{
     Candidate, ExperienceStore, Inserted, OpenOptions, Payload, StoreError, MAX_REQUEST_TOKEN_LEN,
     SCHEMA_VERSION,

@@ -6,8 +6,10 @@
 //! server, timeout, an answer that is not exactly one number in range — gives a
 //! [`RerankOutcome::Fallback`] with the reason, and the caller keeps the stage-one best.
 
+#[cfg(feature = "llm")]
 use std::time::Duration;
 
+#[cfg(feature = "llm")]
 use agent_driver_llm::{ChatRequest, LlmClient, Message};
 
 /// Marker in the system message, so logs, traces and test scripts can tell this stage's
@@ -99,6 +101,7 @@ pub fn parse_choice(reply: &str, k: usize) -> Result<usize, ChoiceError> {
 }
 
 /// The conversation asking the LLM to choose among `items` for `scenario`.
+#[cfg(feature = "llm")]
 pub fn rerank_messages(scenario: &str, items: &[RerankItem<'_>]) -> Vec<Message> {
     let k = items.len();
     let system = format!(
@@ -129,6 +132,7 @@ pub fn rerank_messages(scenario: &str, items: &[RerankItem<'_>]) -> Vec<Message>
 
 /// Asks `client` to choose among `items`; never fails, falls back with a reason instead.
 /// With fewer than two items there is nothing to choose and no request is made.
+#[cfg(feature = "llm")]
 pub async fn rerank(
     client: &LlmClient,
     scenario: &str,

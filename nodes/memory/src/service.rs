@@ -10,11 +10,10 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{
 };
 use agent_driver_interfaces::builtin_interfaces::msg::Time;
 use agent_driver_interfaces::geometry_msgs::msg::Point;
-use agent_driver_llm::LlmClient;
 
 use crate::commonsense::{Commonsense, CommonsenseError};
 use crate::record::{ExperienceKey, ExperienceRecord, Waypoint};
-use crate::rerank::{rerank, RerankItem, RerankOutcome};
+use crate::rerank::{RerankItem, RerankOutcome};
 use crate::search::SearchConfig;
 use crate::store::{Candidate, ExperienceStore};
 
@@ -58,11 +57,37 @@ impl Default for MemoryConfig {
     }
 }
 
-/// Commonsense rules, the experience store and (optionally) an LLM, answering requests.
+/// Stage two: chooses one of the stage-one candidates for the scenario text. Never fails:
+/// falls back to the stage-one best with a reason.
+pub trait Reranker: Send + Sync {
+    /// The choice among `items` for `scenario`, within `deadline`.
+    fn rerank<'a>(
+        &'a self,
+        scenario: &'a str,
+        items: &'a [RerankItem<'a>],
+        deadline: Duration,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = RerankOutcome> + Send + 'a>>;
+}
+
+/// An OpenAI-compatible LLM as the re-ranker (the reference's stage two).
+#[cfg(feature = "llm")]
+impl Reranker for agent_driver_llm::LlmClient {
+    fn rerank<'a>(
+        &'a self,
+        scenario: &'a str,
+        items: &'a [RerankItem<'a>],
+        deadline: Duration,
+    ) -> std::pin::Pin<Box<dyn std::future::Future<Output = RerankOutcome> + Send + 'a>> {
+        Box::pin(crate::rerank::rerank(self, scenario, items, deadline))
+    }
+}
+
+/// Commonsense rules, the experience store and (optionally) a re-ranker, answering
+/// requests.
 pub struct Memory {
     commonsense: Commonsense,
     store: ExperienceStore,
-    llm: Option<LlmClient>,
+    llm: Option<Box<dyn Reranker>>,
     cfg: MemoryConfig,
 }
 
@@ -110,7 +135,7 @@ impl Memory {
     pub fn new(
         commonsense: Commonsense,
         store: ExperienceStore,
-        llm: Option<LlmClient>,
+        llm: Option<Box<dyn Reranker>>,
         cfg: MemoryConfig,
     ) -> Result<Self, CommonsenseError> {
         commonsense.check_names(&cfg.commonsense_sets)?;
@@ -183,7 +208,8 @@ impl Memory {
                             score: c.hit.score,
                         })
                         .collect();
-                    rerank(llm, &req.context, &items, self.cfg.rerank_deadline).await
+                    llm.rerank(&req.context, &items, self.cfg.rerank_deadline)
+                        .await
                 }
                 _ => RerankOutcome::Fallback {
                     reason: "re-ranking is disabled on this node (parameter rerank.enabled)".into(),

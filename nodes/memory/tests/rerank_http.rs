@@ -74,7 +74,8 @@ fn memory(dir: &std::path::Path, llm: Option<LlmClient>) -> Memory {
         rerank_deadline: Duration::from_secs(2),
         ..MemoryConfig::default()
     };
-    Memory::new(Commonsense::load_dir(dir).unwrap(), store, llm, cfg).unwrap()
+    let reranker = llm.map(|c| Box::new(c) as Box<dyn Reranker>);
+    Memory::new(Commonsense::load_dir(dir).unwrap(), store, reranker, cfg).unwrap()
 }
 
 fn query() -> QueryMemoryRequest {

@@ -73,7 +73,8 @@ fn build_memory(node: &RosNode) -> anyhow::Result<Memory> {
     } else {
         None
     };
-    Ok(Memory::new(commonsense, store, llm, cfg)?)
+    let reranker = llm.map(|c| Box::new(c) as Box<dyn agent_driver_memory::Reranker>);
+    Ok(Memory::new(commonsense, store, reranker, cfg)?)
 }
 
 #[tokio::main]
