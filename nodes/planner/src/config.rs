@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::embedded::EmbeddedParams;
 use crate::motion::MotionLimits;
+use crate::prompts::{OpenAiSettings, ToolProtocol};
 use crate::reflect::ReflectionParams;
 
 /// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
@@ -213,8 +214,8 @@ pub struct EmbeddedNodeParams {
     pub idm_min_gap: f64,
 }
 
-/// `openai.*`: the openai reasoner's settings (`OpenAiSettings`, whose defaults these
-/// are; a test with the `openai` feature checks that they agree).
+/// `openai.*`: the openai reasoner's settings ([`OpenAiSettings`], whose defaults these
+/// are).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OpenAiParams {
@@ -233,6 +234,7 @@ impl Default for PlannerParams {
         let d = StageDeadlines::default();
         let limits = MotionLimits::default();
         let embedded = EmbeddedParams::default();
+        let openai = OpenAiSettings::default();
         PlannerParams {
             reasoner: "embedded".into(),
             text_frame: TextFrame::default(),
@@ -272,10 +274,10 @@ impl Default for PlannerParams {
                 idm_min_gap: embedded.idm_min_gap,
             },
             openai: OpenAiParams {
-                protocol: "all_at_once".into(),
-                max_tool_calls: 6,
-                constrained_motion: true,
-                temperature: 0.0,
+                protocol: protocol_name(openai.protocol).into(),
+                max_tool_calls: openai.max_tool_calls,
+                constrained_motion: openai.constrained_motion,
+                temperature: openai.temperature,
             },
         }
     }
@@ -327,7 +329,25 @@ impl Default for OpenAiParams {
     }
 }
 
+/// The parameter spelling of a [`ToolProtocol`] (the inverse of [`ToolProtocol::parse`]).
+fn protocol_name(p: ToolProtocol) -> &'static str {
+    match p {
+        ToolProtocol::AllAtOnce => "all_at_once",
+        ToolProtocol::PerModule => "per_module",
+    }
+}
+
 impl PlannerParams {
+    /// The openai reasoner's settings.
+    pub fn openai_settings(&self) -> OpenAiSettings {
+        OpenAiSettings {
+            protocol: ToolProtocol::parse(&self.openai.protocol).unwrap_or_default(),
+            max_tool_calls: self.openai.max_tool_calls,
+            constrained_motion: self.openai.constrained_motion,
+            temperature: self.openai.temperature,
+        }
+    }
+
     /// The chain's configuration; what the node does not set keeps the chain's defaults.
     pub fn chain_config(&self) -> ChainConfig {
         let ms = Duration::from_millis;
@@ -423,17 +443,16 @@ mod tests {
         agent_driver_params::Schema::of::<PlannerParams>().unwrap();
     }
 
-    #[cfg(feature = "openai")]
     #[test]
     fn the_openai_defaults_are_the_reasoners() {
-        let s = crate::openai::OpenAiSettings::default();
-        let p = PlannerParams::default().openai;
-        assert_eq!(
-            crate::openai::ToolProtocol::parse(&p.protocol),
-            Some(s.protocol)
-        );
+        let s = OpenAiSettings::default();
+        let p = PlannerParams::default().openai_settings();
+        assert_eq!(p.protocol, s.protocol);
         assert_eq!(p.max_tool_calls, s.max_tool_calls);
         assert_eq!(p.constrained_motion, s.constrained_motion);
         assert_eq!(p.temperature, s.temperature);
+        for proto in [ToolProtocol::AllAtOnce, ToolProtocol::PerModule] {
+            assert_eq!(ToolProtocol::parse(protocol_name(proto)), Some(proto));
+        }
     }
 }
