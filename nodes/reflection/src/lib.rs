@@ -236,7 +236,8 @@ fn flagged(report: &CollisionReport) -> Vec<usize> {
         .collect()
 }
 
-/// Why each flagged waypoint collides, for the detail line ("2: occupancy, object 7").
+/// Why each flagged waypoint collides, for the detail line ("2 (occupied cells, object
+/// 7)"); waypoints are counted from 1 in text, as in the paper's prompts and the tools.
 fn reasons(report: &CollisionReport) -> String {
     let mut parts = Vec::new();
     for s in report.steps.iter().filter(|s| s.flagged) {
@@ -247,7 +248,7 @@ fn reasons(report: &CollisionReport) -> String {
         for id in &s.objects {
             why.push(format!("object {id}"));
         }
-        parts.push(format!("{} ({})", s.index, why.join(", ")));
+        parts.push(format!("{} ({})", s.index + 1, why.join(", ")));
     }
     parts.join("; ")
 }

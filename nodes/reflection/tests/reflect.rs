@@ -61,6 +61,12 @@ fn moves_waypoints_out_of_a_parked_car() {
     let out = reflect(&frame, &plan, &p);
     assert!(out.checked && out.collided_before, "{}", out.detail);
     assert_eq!(out.colliding_steps_before, vec![1, 2, 3, 4, 5]);
+    // in text, waypoints count from 1 (as the prompts and the collision tool do)
+    assert!(
+        out.detail.starts_with("collision at waypoint 2 (") && !out.detail.contains("; 1 ("),
+        "{}",
+        out.detail
+    );
     assert!(out.optimised, "{}", out.detail);
     assert!(!out.collided_after, "{}", out.detail);
     assert!(out.colliding_steps_after.is_empty());
