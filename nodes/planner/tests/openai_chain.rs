@@ -212,6 +212,19 @@ async fn a_correct_llm_run_plans_in_three_calls_with_the_tool_results_in_the_pro
         Some(DrivingPlan::parse("MOVE FORWARD WITH A CONSTANT SPEED").unwrap())
     );
     assert!((out.waypoints[5].x - 30.0).abs() < 1e-9 && out.waypoints[5].y.abs() < 1e-9);
+    // the trace's assistant steps are what the LLM said, one per call; what the embedded
+    // fallback computed aside is recorded as notes
+    let said: Vec<Stage> = out
+        .steps()
+        .iter()
+        .filter(|s| s.role == Role::Assistant)
+        .map(|s| s.stage)
+        .collect();
+    assert_eq!(said, [Stage::Tools, Stage::Reasoning, Stage::MotionPlan]);
+    assert!(out
+        .steps()
+        .iter()
+        .any(|s| s.stage == Stage::ChainOfThought && s.role == Role::Note));
     // the trace has every exchange
     for st in [
         Stage::Ego,

@@ -158,10 +158,12 @@ pub async fn plan_frame(
     let context = scenario_text(&ego_prompt, &perception.text);
     let recall = memory::stage(inputs, services, cfg, context, &mut trace).await;
     // 4. chain of thought: the notable objects
-    let notable = reasoning::chain_of_thought(inputs.ego, &perception, cfg, &mut trace);
+    let role = reasoner.draft_role();
+    let notable = reasoning::chain_of_thought(inputs.ego, &perception, (cfg, role), &mut trace);
     // 5. + 6. task plan and motion plan: the embedded draft, then the reasoner's proposal
     let t = Instant::now();
-    let draft = reasoning::embedded_draft(inputs.ego, &perception, &recall, cfg, &mut trace);
+    let draft =
+        reasoning::embedded_draft(inputs.ego, (&perception, &recall), (cfg, role), &mut trace);
     let request = ProposalRequest {
         ego: inputs.ego,
         ego_prompt: &ego_prompt,

@@ -8,7 +8,7 @@ use agent_driver_tools::Frame;
 
 use super::memory::Recall;
 use super::tools::{Perception, ToolCaller};
-use super::trace::Trace;
+use super::trace::{Role, Trace};
 use super::{Services, Source};
 use crate::access::BoxFuture;
 use crate::config::ChainConfig;
@@ -67,6 +67,14 @@ pub struct ProposalRequest<'a> {
 pub trait Reasoner: Send + Sync {
     /// Its name in the trace (`ReasoningTrace.reasoner`).
     fn name(&self) -> &'static str;
+
+    /// How the trace records the embedded reasoner's chain of thought, task plan and
+    /// motion plan: as this reasoner's own answer (`Assistant`, the embedded reasoner), or
+    /// as what the fallback computed aside (`Note`, the default: the trace's assistant
+    /// steps are then only what the LLM said).
+    fn draft_role(&self) -> Role {
+        Role::Note
+    }
 
     /// Tool use: chooses functions and calls them through `caller`.
     fn perceive<'a, 'c: 'a>(

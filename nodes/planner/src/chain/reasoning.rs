@@ -33,10 +33,13 @@ pub struct Draft {
 }
 
 /// Stage 4: the notable objects (none when switched off).
+///
+/// `role` is how the trace records the embedded reasoner's steps
+/// ([`super::Reasoner::draft_role`]).
 pub fn chain_of_thought(
     ego: &EgoState,
     perception: &Perception,
-    cfg: &ChainConfig,
+    (cfg, role): (&ChainConfig, Role),
     trace: &mut Trace,
 ) -> Vec<NotableObject> {
     let t = Instant::now();
@@ -44,7 +47,7 @@ pub fn chain_of_thought(
         let n = notable_objects(ego, &perception.objects, &cfg.embedded);
         trace.push(TraceStep::new(
             Stage::ChainOfThought,
-            Role::Assistant,
+            role,
             cot_text(&n, cfg.text_frame),
         ));
         n
@@ -61,9 +64,8 @@ pub fn chain_of_thought(
 /// replaces an implausible plan).
 pub fn embedded_draft(
     ego: &EgoState,
-    perception: &Perception,
-    recall: &Recall,
-    cfg: &ChainConfig,
+    (perception, recall): (&Perception, &Recall),
+    (cfg, role): (&ChainConfig, Role),
     trace: &mut Trace,
 ) -> Draft {
     let (tf, sw) = (cfg.text_frame, &cfg.switches);
@@ -92,7 +94,7 @@ pub fn embedded_draft(
                 num(leader.shortened_by)
             ));
         }
-        trace.push(TraceStep::new(Stage::TaskPlan, Role::Assistant, text));
+        trace.push(TraceStep::new(Stage::TaskPlan, role, text));
         Some(p)
     } else {
         trace.note(Stage::TaskPlan, "task planning switched off");
@@ -104,7 +106,7 @@ pub fn embedded_draft(
     trace.push(
         TraceStep::new(
             Stage::MotionPlan,
-            Role::Assistant,
+            role,
             format!("Planned Trajectory:\n{}", waypoints_text(&planned, tf)),
         )
         .ok(plausible.is_ok()),

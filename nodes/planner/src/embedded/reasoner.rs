@@ -7,7 +7,8 @@ use agent_driver_tools::Frame;
 use crate::access::BoxFuture;
 use crate::chain::tools::embedded_tools;
 use crate::chain::{
-    Perception, PerceptionRequest, Proposal, ProposalRequest, Reasoner, Stage, ToolCaller, Trace,
+    Perception, PerceptionRequest, Proposal, ProposalRequest, Reasoner, Role, Stage, ToolCaller,
+    Trace,
 };
 
 /// The rule-based reasoner: offline, deterministic, and every other reasoner's fallback.
@@ -17,6 +18,10 @@ pub struct EmbeddedReasoner;
 impl Reasoner for EmbeddedReasoner {
     fn name(&self) -> &'static str {
         "embedded"
+    }
+
+    fn draft_role(&self) -> Role {
+        Role::Assistant
     }
 
     fn perceive<'a, 'c: 'a>(
