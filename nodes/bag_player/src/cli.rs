@@ -7,7 +7,9 @@ use agent_driver_interfaces::topics;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use agent_driver_runtime::{ParamSchema, ParamSpec, RosNode};
+use agent_driver_params::{doc, Doc, NodeParams};
+use agent_driver_runtime::{ParamSchema, RosNode};
+use serde::{Deserialize, Serialize};
 
 use crate::player::PlayerOptions;
 use crate::schedule::Selection;
@@ -93,33 +95,72 @@ pub const DEFAULT_LOCKSTEP_TIMEOUT: f64 = 60.0;
 /// Default of `--wait-for-subscribers`, seconds.
 pub const DEFAULT_WAIT: f64 = 10.0;
 
-/// The parameters that mirror the main flags.
+/// The parameters that mirror the main flags (a flag, when given, wins): this struct's
+/// `Default` is their one source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BagPlayerParams {
+    /// Bag directory, `.mcap` or `.db3` file.
+    pub bag: String,
+    /// Speed factor of the recorded timing.
+    pub rate: f64,
+    /// Wait for a PlanResult per keyframe.
+    pub lockstep: bool,
+    /// Seconds to wait for each PlanResult.
+    pub lockstep_timeout: f64,
+    /// Replay until interrupted.
+    pub r#loop: bool,
+    /// Seconds after the bag's first message to start at.
+    pub start_offset: f64,
+    /// Seconds to wait for subscribers before the first keyframe.
+    pub wait_for_subscribers_timeout: f64,
+    /// Publish `rosgraph_msgs/Clock` on `/clock`.
+    pub clock: bool,
+}
+
+impl Default for BagPlayerParams {
+    fn default() -> Self {
+        BagPlayerParams {
+            bag: String::new(),
+            rate: DEFAULT_RATE,
+            lockstep: false,
+            lockstep_timeout: DEFAULT_LOCKSTEP_TIMEOUT,
+            r#loop: false,
+            start_offset: 0.0,
+            wait_for_subscribers_timeout: DEFAULT_WAIT,
+            clock: true,
+        }
+    }
+}
+
+impl NodeParams for BagPlayerParams {
+    const NODE: &'static str = "bag_player";
+
+    fn docs() -> Vec<Doc> {
+        vec![
+            doc("bag", "bag directory, .mcap or .db3 file"),
+            doc("rate", "speed factor of the recorded timing").range_f64(1e-3, 1e3),
+            doc("lockstep", "wait for a PlanResult per keyframe"),
+            doc("lockstep_timeout", "seconds to wait for each PlanResult").range_f64(0.0, 86_400.0),
+            doc("loop", "replay until interrupted"),
+            doc(
+                "start_offset",
+                "seconds after the bag's first message to start at",
+            )
+            .range_f64(0.0, 1e9),
+            doc(
+                "wait_for_subscribers_timeout",
+                "seconds to wait for subscribers before the first keyframe",
+            )
+            .range_f64(0.0, 86_400.0),
+            doc("clock", "publish rosgraph_msgs/Clock on /clock"),
+        ]
+    }
+}
+
+/// The declarations of [`BagPlayerParams`].
 pub fn param_schema() -> ParamSchema {
-    ParamSchema::new()
-        .param(ParamSpec::new("bag", "").description("bag directory, .mcap or .db3 file"))
-        .param(
-            ParamSpec::new("rate", DEFAULT_RATE)
-                .range_f64(1e-3, 1e3)
-                .description("speed factor of the recorded timing"),
-        )
-        .param(ParamSpec::new("lockstep", false).description("wait for a PlanResult per keyframe"))
-        .param(
-            ParamSpec::new("lockstep_timeout", DEFAULT_LOCKSTEP_TIMEOUT)
-                .range_f64(0.0, 86_400.0)
-                .description("seconds to wait for each PlanResult"),
-        )
-        .param(ParamSpec::new("loop", false).description("replay until interrupted"))
-        .param(
-            ParamSpec::new("start_offset", 0.0)
-                .range_f64(0.0, 1e9)
-                .description("seconds after the bag's first message to start at"),
-        )
-        .param(
-            ParamSpec::new("wait_for_subscribers_timeout", DEFAULT_WAIT)
-                .range_f64(0.0, 86_400.0)
-                .description("seconds to wait for subscribers before the first keyframe"),
-        )
-        .param(ParamSpec::new("clock", true).description("publish rosgraph_msgs/Clock on /clock"))
+    ParamSchema::of::<BagPlayerParams>().expect("BagPlayerParams is a valid schema")
 }
 
 fn secs(name: &str, v: f64) -> anyhow::Result<Duration> {
@@ -198,6 +239,42 @@ impl PlayerArgs {
 mod tests {
     use super::*;
     use clap::Parser;
+
+    #[test]
+    fn the_parameters_keep_their_names_and_defaults() {
+        let s = agent_driver_params::Schema::of::<BagPlayerParams>().unwrap();
+        let names: Vec<&str> = s.params.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "bag",
+                "clock",
+                "lockstep",
+                "lockstep_timeout",
+                "loop",
+                "rate",
+                "start_offset",
+                "wait_for_subscribers_timeout"
+            ]
+        );
+        let default = |n: &str| s.param(n).unwrap().default.clone();
+        assert_eq!(
+            default("rate"),
+            agent_driver_params::serde_json::json!(DEFAULT_RATE)
+        );
+        assert_eq!(
+            default("lockstep_timeout"),
+            agent_driver_params::serde_json::json!(60.0)
+        );
+        assert_eq!(
+            default("clock"),
+            agent_driver_params::serde_json::json!(true)
+        );
+        assert_eq!(
+            default("loop"),
+            agent_driver_params::serde_json::json!(false)
+        );
+    }
 
     #[test]
     fn common_flags_parse() {
