@@ -25,7 +25,7 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
 use crate::latency::summarise_plan_bag;
-use crate::{experience_records, read_bag, Keyframe, Skips};
+use crate::{experience_records, read_bag, ScenarioKeyframe, Skips};
 
 /// Options of `agent_driver ablate`.
 #[derive(clap::Args, Debug, Clone)]
@@ -191,7 +191,7 @@ pub fn setup(train_bags: &[PathBuf], commonsense: &Path) -> Result<Setup> {
 /// Plans every keyframe with `cfg` through the embedded reasoner and the in-process
 /// services; the outcomes in keyframe order.
 pub fn plan_keyframes(
-    frames: &[Keyframe],
+    frames: &[ScenarioKeyframe],
     setup: &Setup,
     cfg: &ChainConfig,
 ) -> Result<Vec<FrameOutcome>> {
@@ -227,7 +227,7 @@ pub fn runtime() -> Result<tokio::runtime::Runtime> {
 /// Plans one keyframe (embedded reasoner, in-process tool library and memory).
 pub fn plan_one(
     rt: &tokio::runtime::Runtime,
-    f: &Keyframe,
+    f: &ScenarioKeyframe,
     setup: &Setup,
     cfg: &ChainConfig,
 ) -> FrameOutcome {
@@ -237,7 +237,7 @@ pub fn plan_one(
 /// Plans one keyframe with `reasoner`, in-process tool library and memory.
 pub fn plan_one_with(
     rt: &tokio::runtime::Runtime,
-    f: &Keyframe,
+    f: &ScenarioKeyframe,
     setup: &Setup,
     cfg: &ChainConfig,
     reasoner: &dyn Reasoner,
@@ -263,7 +263,7 @@ pub fn plan_one_with(
 }
 
 /// The outcomes as the plan set `agent_driver_eval` scores (what a plan bag would hold).
-pub fn plan_set(frames: &[Keyframe], outcomes: &[FrameOutcome]) -> PlanSet {
+pub fn plan_set(frames: &[ScenarioKeyframe], outcomes: &[FrameOutcome]) -> PlanSet {
     let mut set = PlanSet::default();
     for (f, o) in frames.iter().zip(outcomes) {
         let pts = |w: &[agent_driver_tools::frame::Vec2]| w.iter().map(|p| [p.x, p.y]).collect();

@@ -30,7 +30,7 @@ use agent_driver_tools::ToolParams;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use crate::{read_bag, Keyframe, Skips};
+use crate::{read_bag, ScenarioKeyframe, Skips};
 
 /// Options of `agent_driver export`.
 #[derive(clap::Args, Debug, Clone)]
@@ -194,7 +194,7 @@ impl Exporter {
     }
 
     /// The example of one keyframe.
-    pub fn example(&self, k: &Keyframe) -> Result<ChatExample, ExampleError> {
+    pub fn example(&self, k: &ScenarioKeyframe) -> Result<ChatExample, ExampleError> {
         if let Some(why) = k.future_problem {
             return Err(ExampleError::Skipped(why));
         }
@@ -217,7 +217,7 @@ impl Exporter {
     /// The memory's text as the chain's memory stage puts it into the prompt, with the
     /// nearest experience that is not the keyframe's own record (which would give the
     /// answer away when exporting the bag the store was built from).
-    fn memory_text(&self, k: &Keyframe, context: String) -> Result<String, ExampleError> {
+    fn memory_text(&self, k: &ScenarioKeyframe, context: String) -> Result<String, ExampleError> {
         let key = experience_key(&k.ego);
         let req = QueryMemoryRequest {
             stamp: k.stamp.clone(),
@@ -260,7 +260,7 @@ fn splitmix64(mut x: u64) -> u64 {
 /// Whether the sample of `seed` keeps keyframe `k` at `ratio`: a uniform draw from a
 /// hash of the seed, the scene token and the stamp (so a keyframe's fate does not depend
 /// on which other bags are exported with it).
-pub fn sampled(seed: u64, k: &Keyframe, ratio: f64) -> bool {
+pub fn sampled(seed: u64, k: &ScenarioKeyframe, ratio: f64) -> bool {
     if ratio >= 1.0 {
         return true;
     }

@@ -48,9 +48,11 @@ pub enum ReplayError {
     },
 }
 
-/// One keyframe of a scenario bag, ready for the planner chain.
+/// One keyframe of a scenario bag, ready for the planner chain, with its ground truth
+/// (where the graph has a planner `sync::Keyframe` and an ego from the tracker, a replay
+/// has this).
 #[derive(Clone, Debug)]
-pub struct Keyframe {
+pub struct ScenarioKeyframe {
     /// The keyframe stamp (`SceneFrame.header.stamp`).
     pub stamp: Time,
     /// The same in nanoseconds.
@@ -79,7 +81,7 @@ pub type Skips = BTreeMap<&'static str, usize>;
 #[derive(Clone, Debug, Default)]
 pub struct BagKeyframes {
     /// Keyframes with odometry, in bag order.
-    pub frames: Vec<Keyframe>,
+    pub frames: Vec<ScenarioKeyframe>,
     /// Keyframes (or messages) left out, by reason.
     pub skips: Skips,
     /// The reader's damage reports (what could be read is used).
@@ -194,7 +196,7 @@ fn keyframe_of(
     ego_pose: Option<&agent_driver_detection_adapter::EgoPose>,
     p: Pending,
     scene: &SceneFrame,
-) -> Result<Keyframe, &'static str> {
+) -> Result<ScenarioKeyframe, &'static str> {
     let stamp = stamp_ns(&scene.header.stamp);
     let future = future_of(p.future.as_ref());
     let mission_goal = p.goal.and_then(|g| Goal::from_command(g.command));
@@ -236,7 +238,7 @@ fn keyframe_of(
         occupancy.as_ref(),
         map.as_ref(),
     );
-    Ok(Keyframe {
+    Ok(ScenarioKeyframe {
         stamp: scene.header.stamp.clone(),
         stamp_ns: stamp,
         scene_token: scene.scene_token.clone(),
@@ -253,7 +255,7 @@ fn keyframe_of(
 /// the planner computes them, the driving-plan label of the ground-truth future (the
 /// reference's rules) and that future. `source_bag` is left empty for the caller.
 pub fn experience_record(
-    k: &Keyframe,
+    k: &ScenarioKeyframe,
     tools: &ToolParams,
     embedded: &EmbeddedParams,
 ) -> Result<ExperienceRecord, &'static str> {

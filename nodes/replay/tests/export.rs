@@ -12,7 +12,7 @@ use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Services
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings};
 use agent_driver_replay::ablate::setup;
 use agent_driver_replay::export::{export_jsonl, ChatExample, Exporter};
-use agent_driver_replay::{read_bag, Keyframe};
+use agent_driver_replay::{read_bag, ScenarioKeyframe};
 use agent_driver_scripted_llm::{Match, Reply, Rule, Script, ScriptedServer};
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::{ToolParams, ToolRegistry};
@@ -32,7 +32,7 @@ fn export(e: &Exporter, ratio: f64, seed: u64) -> (String, usize) {
     (String::from_utf8(out).unwrap(), s.written)
 }
 
-fn with_future(frames: &[Keyframe]) -> Vec<&Keyframe> {
+fn with_future(frames: &[ScenarioKeyframe]) -> Vec<&ScenarioKeyframe> {
     frames.iter().filter(|k| k.future.is_some()).collect()
 }
 
