@@ -6,6 +6,7 @@
 //! returned survives a SIGKILL or power loss of the process. The reference reloaded its
 //! whole pickle for every frame; here the file is read once.
 
+use agent_driver_interfaces::sync::{LockExt, RwLockExt};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, RwLock};
 
@@ -480,7 +481,7 @@ impl ExperienceStore {
     }
 
     fn remember(&self, id: i64, r: &ExperienceRecord) {
-        let mut loaded = self.loaded.write().unwrap_or_else(|p| p.into_inner());
+        let mut loaded = self.loaded.write_or_recover();
         loaded
             .index
             .push(id, &r.key)
@@ -502,7 +503,7 @@ impl ExperienceStore {
                 index: None,
                 source,
             })?;
-        let conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        let conn = self.conn.lock_or_recover();
         // Autocommit: the statement is its own transaction, synced before it returns.
         let id = Self::insert_row(&conn, r, None).map_err(|source| StoreError::Sqlite {
             path: self.path.clone(),
@@ -543,7 +544,7 @@ impl ExperienceStore {
         };
         // The lookup and the insert run under the one connection lock, so two copies of
         // a request in flight at once are serialised; the unique index backs this up.
-        let conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        let conn = self.conn.lock_or_recover();
         let found = |conn: &Connection| -> Result<Option<Inserted>, StoreError> {
             match Self::find_token(conn, token, r).map_err(sql("looking up a request token"))? {
                 Some((id, true)) => Ok(Some(Inserted { id, repeated: true })),
@@ -582,7 +583,7 @@ impl ExperienceStore {
                     source,
                 })?;
         }
-        let mut conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        let mut conn = self.conn.lock_or_recover();
         let err = |source| StoreError::Sqlite {
             path: self.path.clone(),
             context: "inserting experiences",
@@ -607,7 +608,7 @@ impl ExperienceStore {
         k: usize,
         cfg: &SearchConfig,
     ) -> Result<Vec<Candidate>, RecordError> {
-        let loaded = self.loaded.read().unwrap_or_else(|p| p.into_inner());
+        let loaded = self.loaded.read_or_recover();
         let hits = loaded.index.top_k(key, k, cfg)?;
         Ok(hits
             .into_iter()
@@ -620,16 +621,12 @@ impl ExperienceStore {
 
     /// Runs `f` on the in-memory key matrix (benchmarks, diagnostics).
     pub fn with_index<R>(&self, f: impl FnOnce(&KeyIndex) -> R) -> R {
-        f(&self.loaded.read().unwrap_or_else(|p| p.into_inner()).index)
+        f(&self.loaded.read_or_recover().index)
     }
 
     /// Number of records.
     pub fn len(&self) -> usize {
-        self.loaded
-            .read()
-            .unwrap_or_else(|p| p.into_inner())
-            .index
-            .len()
+        self.loaded.read_or_recover().index.len()
     }
 
     /// Whether the store is empty.
