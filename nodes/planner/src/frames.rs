@@ -204,7 +204,9 @@ mod tests {
     }
 
     fn stamps(q: &KeyframeQueue) -> Vec<i32> {
-        std::iter::from_fn(|| q.pop()).map(|(k, _)| k.stamp.sec).collect()
+        std::iter::from_fn(|| q.pop())
+            .map(|(k, _)| k.stamp.sec)
+            .collect()
     }
 
     #[test]
