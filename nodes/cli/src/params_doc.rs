@@ -45,12 +45,12 @@ fn of<T: NodeParams>(yaml: &'static str) -> NodeSchema {
 /// Every node with a params file.
 pub fn nodes() -> Vec<NodeSchema> {
     use agent_driver_detection_adapter::DetectionAdapterParams;
+    use agent_driver_llm_params as llm_params;
     use agent_driver_map_adapter::MapAdapterParams;
     use agent_driver_memory::MemoryServiceParams;
     use agent_driver_occupancy_adapter::OccupancyAdapterParams;
     use agent_driver_planner::config::PlannerParams;
     use agent_driver_prediction_adapter::PredictionAdapterParams;
-    use agent_driver_runtime::llm_params;
     use agent_driver_tool_server::ToolServerParams;
 
     let mut memory = of::<MemoryServiceParams>("params/memory_service.yaml");

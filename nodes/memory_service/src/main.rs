@@ -15,9 +15,10 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{
     AddExperience, AddExperienceResponse, QueryMemory,
 };
 use agent_driver_llm::LlmClient;
+use agent_driver_llm_params as llm_params;
 use agent_driver_memory::{Commonsense, ExperienceStore, Memory, MemoryServiceParams, OpenOptions};
 use agent_driver_runtime::params::{self, ParamError};
-use agent_driver_runtime::{llm_params, ParamSchema, RosNode};
+use agent_driver_runtime::{ParamSchema, RosNode};
 use anyhow::Context as _;
 
 /// The query service.

@@ -19,6 +19,7 @@ use agent_driver_interfaces::agent_driver_msgs::srv::{CallTool, ListTools, Query
 use agent_driver_interfaces::autoware_planning_msgs::msg::Trajectory;
 use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
 use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
+use agent_driver_llm_params as llm_params;
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
 use agent_driver_planner::config::PlannerParams;
@@ -31,7 +32,7 @@ use agent_driver_planner::output;
 use agent_driver_planner::sync::{stamp_ns, Assembler, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
 use agent_driver_runtime::params::{self, ParamError};
-use agent_driver_runtime::{llm_params, qos, ParamSchema, RosNode};
+use agent_driver_runtime::{qos, ParamSchema, RosNode};
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::{ToolParams, ToolRegistry};
 use anyhow::Context as _;

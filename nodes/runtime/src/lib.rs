@@ -9,7 +9,6 @@
 //! * [`node`]: [`RosNode`], the DDS node (ros2-client) with its parameter
 //!   services usable by `ros2 param` on either RMW, `use_sim_time` via
 //!   `rosgraph_msgs/Clock`, `/rosout`, typed endpoints and service calls with timeouts.
-//! * [`llm_params`]: the `llm.*` parameters and the LLM client built from them.
 //! * [`paths`]: where path parameter defaults live (the package's share directory or
 //!   the checkout for shipped data, `$ROS_HOME/agent_driver` for state), so a node
 //!   started with no arguments works from any directory.
@@ -51,7 +50,6 @@ pub mod args;
 pub mod diagnostics;
 pub mod env;
 pub mod error;
-pub mod llm_params;
 pub mod logging;
 pub mod names;
 pub mod node;

@@ -7,8 +7,8 @@ use agent_driver_llm::{LlmClient, LlmConfig};
 use agent_driver_params::serde_json::{json, Value};
 use agent_driver_params::{doc, Doc, Param};
 
-use crate::params::{ParamSchema, ParamSpec};
-use crate::{ParamValue, RosNode};
+use agent_driver_runtime::params::{ParamSchema, ParamSpec};
+use agent_driver_runtime::{ParamValue, RosNode};
 
 /// The `{prefix}.base_url`, `{prefix}.model`, ... parameters (see
 /// `agent_driver_llm::PARAM_NAMES`), read-only, with the client's defaults
