@@ -23,7 +23,7 @@ use agent_driver_planner::finetune::{
     motion_user_message,
 };
 use agent_driver_planner::motion::{Waypoints, WAYPOINTS};
-use agent_driver_planner::openai::system_prompt;
+use agent_driver_planner::prompts::system_prompt;
 use agent_driver_tools::frame::Vec2;
 use agent_driver_tools::textframe::TextFrame;
 use agent_driver_tools::ToolParams;

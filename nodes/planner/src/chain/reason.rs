@@ -36,6 +36,9 @@ pub enum MemoryFailure {
 }
 
 /// One thing that made a frame's plan other than the normal one.
+// `Safety` carries the candidates it weighed; a frame has a handful of these at most, so
+// the size is no cost, and a box would only get in the way of matching on them.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Degradation {
     /// The keyframe's sync gave up waiting for these parts.
