@@ -103,7 +103,8 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 16)]
     pub frames: usize,
     /// Scene families and weights, e.g. `lead_brake=2,cut_in=1`; families: lead_brake,
-    /// cut_in, parked, crosswalk, jaywalk, intersection, curve.
+    /// cut_in, parked, crosswalk, jaywalk, intersection, curve (the default mix), and
+    /// free_road, follow_faster, follow_slower, stop_and_go, lane_change, naive_collision.
     #[arg(
         long,
         default_value = "lead_brake=1,cut_in=1,parked=1,crosswalk=1,jaywalk=1,intersection=1,curve=1"
@@ -251,6 +252,48 @@ pub fn naive_conflicts(scene: &Scene, states: &[Vec<Snap>], frames: usize) -> us
         .count()
 }
 
+/// Whether a constant-velocity plan (straight ahead at the current speed) from keyframe
+/// `k` overlaps the true box of agent `n` (0: any agent) within 3 s.
+pub fn naive_collides_at(scene: &Scene, states: &[Vec<Snap>], k: usize, n: usize) -> bool {
+    let ego = &scene.world.agents[0];
+    let i = k * STEPS_PER_KEYFRAME;
+    let e = states[i][0];
+    (1..=GT_STEPS).any(|j| {
+        let t = j as f64 * 0.5;
+        let p = e.pose.p + geom::V2::unit(e.pose.yaw) * (e.v * t);
+        let b = ego.obox(geom::Pose2 { p, yaw: e.pose.yaw });
+        let snaps = &states[i + j * STEPS_PER_KEYFRAME];
+        scene
+            .world
+            .agents
+            .iter()
+            .enumerate()
+            .skip(1)
+            .any(|(m, a)| (n == 0 || m == n) && b.overlaps(&a.obox(snaps[m].pose)))
+    })
+}
+
+/// The acceptance rule of the added families ([`scenes::EXTRA_FAMILIES`]) beyond
+/// "never collides, never leaves the road": stop-and-go must stop and drive off again,
+/// the lane change must end in the next lane, and the naive-collision family must make a
+/// constant-velocity plan from the first keyframe run into the obstacle (agent 1).
+fn extra_accepts(sim: &SimulatedScene, frames: usize) -> bool {
+    let ego: Vec<&Snap> = sim.states.iter().map(|s| &s[0]).collect();
+    match sim.scene.family {
+        Family::StopAndGo => {
+            let stop = ego.iter().position(|e| e.v < 0.3);
+            stop.is_some_and(|i| ego[i..].iter().any(|e| e.v > 1.5))
+        }
+        // the world holds the state after the run
+        Family::LaneChange => matches!(
+            &sim.scene.world.agents[0].motion,
+            sim::Motion::Lane(m) if (m.d - map::LANE_WIDTH).abs() < 0.3
+        ),
+        Family::NaiveCollision => frames > 0 && naive_collides_at(&sim.scene, &sim.states, 0, 1),
+        _ => true,
+    }
+}
+
 /// Builds and simulates scene `index` of a run from a fixed sequence of seeds: only
 /// variants whose ego never touches another box and never leaves the drivable area count;
 /// the first where a naive constant-velocity plan would collide in at least a fifth of the
@@ -283,6 +326,14 @@ pub fn simulate_scene(
             token,
             attempts: attempt + 1,
         };
+        if family.is_extra() {
+            // the added families pick by their own rule; the classic ones below are
+            // untouched so that bags/val and bags/train regenerate byte for byte
+            if extra_accepts(&sim, frames) {
+                return Ok(sim);
+            }
+            continue;
+        }
         let conflicts = naive_conflicts(&sim.scene, &sim.states, frames);
         if conflicts >= (frames / 5).max(1) {
             return Ok(sim);
@@ -449,7 +500,7 @@ mod tests {
         assert!(parse_mix("curve=1,curve=2").is_err());
         assert!(parse_mix("curve=0").is_err());
         let all = parse_mix(&FAMILIES.map(|f| f.name()).join(",")).unwrap();
-        let s = schedule(&all, 7);
+        let s = schedule(&all, FAMILIES.len());
         for f in FAMILIES {
             assert!(s.contains(&f));
         }

@@ -5,7 +5,7 @@ use std::f64::consts::FRAC_PI_2;
 use crate::geom::{arc, bezier, v2, OBox, Polyline, Pose2, V2};
 use crate::map::{Area, RoadMap, LANE_WIDTH, SHOULDER};
 use crate::rng::Rng;
-use crate::sim::{Agent, Kind, LaneMotion, Motion, WalkMotion, World};
+use crate::sim::{Agent, Kind, LaneMotion, Motion, StopGo, WalkMotion, World};
 
 /// Ego box length (the reference's CAR_LENGTH).
 pub const EGO_LENGTH: f64 = 4.084;
@@ -29,10 +29,25 @@ pub enum Family {
     Intersection,
     /// a curved road with oncoming traffic and a cyclist ahead
     Curve,
+    /// nothing in the way: a straight or gently curved road at 5..18 m/s; the expert keeps
+    /// its speed (lateral acceleration in the bends at most 1.5 m/s^2)
+    FreeRoad,
+    /// a leader faster than the ego pulls away; the expert speeds up to the leader's speed
+    FollowFaster,
+    /// a slower leader ahead; the expert closes in and settles at its speed and a headway gap
+    FollowSlower,
+    /// the leader brakes to a stop, stands, and drives off; the expert stops behind it and
+    /// drives off after it
+    StopAndGo,
+    /// a vehicle stands in the ego lane and the next lane is free; the expert changes lane
+    LaneChange,
+    /// a stopped or slow vehicle in the ego lane within 3 s at the current speed: a plan
+    /// that keeps speed straight ahead collides; the expert brakes or swerves
+    NaiveCollision,
 }
 
-/// Every family, in a fixed order.
-pub const FAMILIES: [Family; 7] = [
+/// The families of `bags/val` and `bags/train` (and the default `--mix`), in a fixed order.
+pub const CLASSIC_FAMILIES: [Family; 7] = [
     Family::LeadBrake,
     Family::CutIn,
     Family::Parked,
@@ -40,6 +55,34 @@ pub const FAMILIES: [Family; 7] = [
     Family::Jaywalk,
     Family::Intersection,
     Family::Curve,
+];
+
+/// The families added for free driving, following and naive-plan collisions (issue #16),
+/// in `bags/val_extra` and `bags/train_extra`.
+pub const EXTRA_FAMILIES: [Family; 6] = [
+    Family::FreeRoad,
+    Family::FollowFaster,
+    Family::FollowSlower,
+    Family::StopAndGo,
+    Family::LaneChange,
+    Family::NaiveCollision,
+];
+
+/// Every family, in a fixed order (the classic ones first).
+pub const FAMILIES: [Family; 13] = [
+    Family::LeadBrake,
+    Family::CutIn,
+    Family::Parked,
+    Family::Crosswalk,
+    Family::Jaywalk,
+    Family::Intersection,
+    Family::Curve,
+    Family::FreeRoad,
+    Family::FollowFaster,
+    Family::FollowSlower,
+    Family::StopAndGo,
+    Family::LaneChange,
+    Family::NaiveCollision,
 ];
 
 impl Family {
@@ -53,7 +96,18 @@ impl Family {
             Family::Jaywalk => "jaywalk",
             Family::Intersection => "intersection",
             Family::Curve => "curve",
+            Family::FreeRoad => "free_road",
+            Family::FollowFaster => "follow_faster",
+            Family::FollowSlower => "follow_slower",
+            Family::StopAndGo => "stop_and_go",
+            Family::LaneChange => "lane_change",
+            Family::NaiveCollision => "naive_collision",
         }
+    }
+    /// Whether the family is one of [`EXTRA_FAMILIES`] (their variants are chosen by their
+    /// own acceptance rule, not by naive-plan conflicts).
+    pub fn is_extra(self) -> bool {
+        EXTRA_FAMILIES.contains(&self)
     }
     /// Parses a family name.
     pub fn from_name(s: &str) -> Option<Family> {
@@ -120,6 +174,8 @@ fn lane_motion(path: &Polyline, s: f64, d: f64, v: f64, v0: f64) -> LaneMotion {
         brake_at: None,
         change_at: None,
         parked: false,
+        stop_go: None,
+        pass_gap: 30.0,
     }
 }
 
@@ -510,7 +566,190 @@ pub fn build(family: Family, rng: &mut Rng, duration: f64) -> Scene {
             b.finish(family, lanes)
         }
         Family::Intersection => intersection(b, v_ego, duration),
+        Family::FreeRoad
+        | Family::FollowFaster
+        | Family::FollowSlower
+        | Family::StopAndGo
+        | Family::LaneChange
+        | Family::NaiveCollision => extra(b, family, duration),
     }
+}
+
+/// Sets the ego's desired speed (the speed limit it would drive at on a free road).
+fn set_ego_v0(b: &mut Builder<'_>, v0: f64) {
+    if let Motion::Lane(m) = &mut b.agents[0].motion {
+        m.v0 = v0;
+    }
+}
+
+/// A vehicle in lane `path` whose rear is `gap` ahead of the front of an ego at arc
+/// length `s_ego`, driving at `v` with desired speed exactly `v0`.
+fn vehicle_ahead(
+    b: &mut Builder<'_>,
+    kind: Kind,
+    path: &Polyline,
+    s_ego: f64,
+    gap: f64,
+    v: f64,
+    v0: f64,
+) -> usize {
+    let (l, w, h) = size(kind, b.rng);
+    let id = b.agents.len() as u32 + 1;
+    let mut m = lane_motion(path, s_ego + EGO_LENGTH / 2.0 + gap + l / 2.0, 0.0, v, v0);
+    if v0 == 0.0 {
+        m.parked = true;
+    }
+    b.agents.push(Agent {
+        id,
+        kind,
+        length: l,
+        width: w,
+        height: h,
+        motion: Motion::Lane(m),
+    });
+    b.agents.len() - 1
+}
+
+/// The families of [`EXTRA_FAMILIES`]: plain roads where the interest is the ego's speed
+/// and gap, not dense traffic. Their random draws come after `build`'s first draw, so the
+/// classic families are untouched by them.
+fn extra(mut b: Builder<'_>, family: Family, duration: f64) -> Scene {
+    let v = match family {
+        Family::FreeRoad => b.rng.range(5.0, 18.0),
+        Family::FollowFaster => b.rng.range(6.0, 11.0),
+        Family::FollowSlower => b.rng.range(10.0, 14.0),
+        Family::StopAndGo => b.rng.range(6.0, 11.0),
+        _ => b.rng.range(8.0, 14.0),
+    };
+    let reach = 60.0 + (v + 4.0) * duration + 140.0;
+    // free road: half of the scenes bend, at most 1.5 m/s^2 of lateral acceleration
+    let reference = if family == Family::FreeRoad && b.rng.chance(0.5) {
+        let r_min = (v * v / 1.5).max(150.0);
+        let r = b.rng.range(r_min, r_min.max(500.0) + 100.0);
+        let sign = if b.rng.chance(0.5) { 1.0 } else { -1.0 };
+        let angle = (reach / r).min(1.4);
+        let a = Polyline::line(v2(-60.0, 0.0), v2(20.0, 0.0), 2.0);
+        let a0 = -sign * FRAC_PI_2;
+        let bend = arc(v2(20.0, sign * r), r, a0, a0 + sign * angle, 2.0);
+        let end = *bend.pts.last().unwrap_or(&v2(0.0, 0.0));
+        let tail = Polyline::line(end, end + V2::unit(sign * angle) * reach, 2.0);
+        a.join(&bend).join(&tail)
+    } else {
+        straight(reach)
+    };
+    let n_fwd = match family {
+        Family::LaneChange => 2,
+        Family::StopAndGo => 1,
+        _ => 1 + b.rng.index(2),
+    };
+    let n_back = 1 + b.rng.index(2);
+    let (fwd, back) = b.map.add_road(&reference, n_fwd, n_back);
+    // the ego drives in the rightmost lane; the lane to its left is `LANE_WIDTH` away
+    let ego_path = fwd[n_fwd - 1].clone();
+    let s_ego = 60.0;
+    b.ego(&ego_path, s_ego, v);
+    let mut ego_lanes = vec![0.0];
+    match family {
+        Family::FreeRoad => {}
+        Family::FollowFaster => {
+            let v_l = v + b.rng.range(2.0, 4.0);
+            let gap = 3.0 + v * b.rng.range(1.2, 1.8);
+            vehicle_ahead(&mut b, Kind::Car, &ego_path, s_ego, gap, v_l, v_l);
+            // the ego may drive a little faster than the leader: it settles at the
+            // leader's speed, behind it
+            let v0 = v_l + b.rng.range(1.0, 3.0);
+            set_ego_v0(&mut b, v0);
+        }
+        Family::FollowSlower => {
+            let v_l = v - b.rng.range(3.0, 6.0);
+            let gap = b.rng.range(25.0, 40.0);
+            let kind = if b.rng.chance(0.3) {
+                Kind::Truck
+            } else {
+                Kind::Car
+            };
+            vehicle_ahead(&mut b, kind, &ego_path, s_ego, gap, v_l, v_l);
+        }
+        Family::StopAndGo => {
+            let gap = 3.0 + 1.4 * v + b.rng.range(2.0, 6.0);
+            let lead = vehicle_ahead(&mut b, Kind::Car, &ego_path, s_ego, gap, v, v);
+            // the ego would drive faster than the queue (IDM settles behind a leader only
+            // below its desired speed)
+            let v0 = v + b.rng.range(2.0, 4.0);
+            set_ego_v0(&mut b, v0);
+            let sg = StopGo {
+                brake: b.rng.range(0.3, 0.8),
+                decel: b.rng.range(3.5, 4.5),
+                hold: b.rng.range(3.5, 4.5),
+                stopped_at: None,
+                released: false,
+            };
+            if let Motion::Lane(m) = &mut b.agents[lead].motion {
+                m.stop_go = Some(sg);
+            }
+        }
+        Family::LaneChange => {
+            let gap = b.rng.range(55.0, 75.0);
+            // start the change early enough to pass without braking hard: the lateral
+            // move takes about 3 s
+            if let Motion::Lane(m) = &mut b.agents[0].motion {
+                m.pass_gap = (4.0 * v + 5.0).max(30.0);
+            }
+            let kind = if b.rng.chance(0.4) {
+                Kind::Truck
+            } else {
+                Kind::Car
+            };
+            let blocker = vehicle_ahead(&mut b, kind, &ego_path, s_ego, gap, 0.0, 0.0);
+            if let Motion::Lane(m) = &mut b.agents[blocker].motion {
+                let db = b.rng.range(-0.3, 0.3);
+                m.d = db;
+                m.d_target = db;
+            }
+            ego_lanes = vec![0.0, LANE_WIDTH];
+            // the next lane is free near the ego; far ahead, traffic at about its speed
+            let left = fwd[0].clone();
+            if b.rng.chance(0.5) {
+                let s_far = s_ego + b.rng.range(110.0, 150.0);
+                b.vehicle(&left, s_far, v);
+            }
+        }
+        _ => {
+            // NaiveCollision
+            let variant = b.rng.index(3);
+            let kind = if b.rng.chance(0.3) {
+                Kind::Truck
+            } else {
+                Kind::Car
+            };
+            if variant == 1 {
+                // a slow vehicle: closing in faster than 3 s allow
+                let v_s = b.rng.range(1.5, 4.0);
+                let gap = (v - v_s) * b.rng.range(1.6, 2.5);
+                vehicle_ahead(&mut b, kind, &ego_path, s_ego, gap, v_s, v_s);
+            } else {
+                // a stopped vehicle 2..2.7 s ahead: brake (one lane, or the next lane
+                // taken) or go round it (variant 2, the next lane free)
+                let gap = v * b.rng.range(2.0, 2.7);
+                let blocker = vehicle_ahead(&mut b, kind, &ego_path, s_ego, gap, 0.0, 0.0);
+                if let Motion::Lane(m) = &mut b.agents[blocker].motion {
+                    let db = b.rng.range(-0.3, 0.3);
+                    m.d = db;
+                    m.d_target = db;
+                }
+                if variant == 2 && n_fwd == 2 {
+                    ego_lanes = vec![0.0, LANE_WIDTH];
+                }
+            }
+        }
+    }
+    for l in &back {
+        if b.rng.chance(0.6) {
+            let v_b = b.rng.range(8.0, 13.0);
+            b.stream(l, 0.0, reach + 60.0, v_b, |_| false);
+        }
+    }
+    b.finish(family, ego_lanes)
 }
 
 fn intersection(mut b: Builder<'_>, v_ego: f64, duration: f64) -> Scene {

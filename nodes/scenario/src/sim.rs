@@ -79,6 +79,26 @@ pub struct LaneMotion {
     pub change_at: Option<(f64, f64)>,
     /// never moves (parked or broken down)
     pub parked: bool,
+    /// brake to a stop, stand, then drive off again (stop-and-go traffic)
+    pub stop_go: Option<StopGo>,
+    /// the ego starts going round a standing vehicle when its gap gets below this (m)
+    pub pass_gap: f64,
+}
+
+/// A scripted stop-and-go event: from `brake` on the agent brakes at `decel` until it
+/// stands, stands for `hold` seconds, then drives off under IDM again.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopGo {
+    /// time the braking starts (s)
+    pub brake: f64,
+    /// deceleration while braking (m/s^2, positive)
+    pub decel: f64,
+    /// how long it stands before driving off (s)
+    pub hold: f64,
+    /// when it came to a stand (set by the simulation)
+    pub stopped_at: Option<f64>,
+    /// whether it has driven off (set by the simulation)
+    pub released: bool,
 }
 
 /// Walking along a straight line from a start time on.
@@ -382,7 +402,7 @@ impl World {
             // the expert ego goes around a standing vehicle when a neighbouring lane is free
             if is_ego && (m.d - m.d_target).abs() < 0.1 {
                 if let Some((gap, j)) = blocker {
-                    if gap < 30.0 {
+                    if gap < m.pass_gap {
                         new_targets[0] = self.free_lane(&others, j, m);
                     }
                 }
@@ -390,6 +410,11 @@ impl World {
             if let Some((tb, decel)) = m.brake_at {
                 if t >= tb {
                     a = a.min(-decel);
+                }
+            }
+            if let Some(sg) = m.stop_go {
+                if t >= sg.brake && !sg.released {
+                    a = a.min(-sg.decel);
                 }
             }
             accel[i] = a;
@@ -411,6 +436,15 @@ impl World {
                 let v_new = (m.v + accel[i] * DT).max(0.0);
                 if v_new == 0.0 && m.v > 0.0 {
                     accel[i] = -m.v / DT;
+                }
+                if let Some(sg) = &mut m.stop_go {
+                    if t >= sg.brake && !sg.released {
+                        match sg.stopped_at {
+                            None if v_new == 0.0 => sg.stopped_at = Some(t + DT),
+                            Some(ts) if t + DT >= ts + sg.hold => sg.released = true,
+                            _ => {}
+                        }
+                    }
                 }
                 m.s += 0.5 * (m.v + v_new) * DT;
                 m.v = v_new;

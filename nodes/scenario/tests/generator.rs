@@ -101,9 +101,26 @@ fn val() -> &'static [Frame] {
     VAL.get_or_init(|| load(&repo().join("bags/val")))
 }
 
+/// bags/val_extra (the families added for issue #16), decoded once.
+fn val_extra() -> &'static [Frame] {
+    static VAL: std::sync::OnceLock<Vec<Frame>> = std::sync::OnceLock::new();
+    VAL.get_or_init(|| load(&repo().join("bags/val_extra")))
+}
+
+/// The validation bags the contract tests run on.
+fn val_bags() -> [(&'static str, &'static [Frame]); 2] {
+    [("val", val()), ("val_extra", val_extra())]
+}
+
 #[test]
 fn keyframes_follow_the_contract_order_and_stamps() {
-    let frames = val();
+    for (name, frames) in val_bags() {
+        eprintln!("{name}: {} keyframes", frames.len());
+        contract_order_and_stamps(frames);
+    }
+}
+
+fn contract_order_and_stamps(frames: &[Frame]) {
     assert!(frames.len() >= 100, "only {} keyframes", frames.len());
     let order = [
         "/localization/kinematic_state",
@@ -140,7 +157,13 @@ fn keyframes_follow_the_contract_order_and_stamps() {
 
 #[test]
 fn expert_never_collides_and_stays_on_the_drivable_area() {
-    let frames = val();
+    for (name, frames) in val_bags() {
+        eprintln!("{name}: {} keyframes", frames.len());
+        expert_clear_and_on_road(frames);
+    }
+}
+
+fn expert_clear_and_on_road(frames: &[Frame]) {
     for (i, f) in frames.iter().enumerate() {
         for (j, p) in f.future.poses.iter().enumerate() {
             let (px, py) = (p.pose.position.x, p.pose.position.y);
@@ -188,7 +211,22 @@ fn expert_never_collides_and_stays_on_the_drivable_area() {
 
 #[test]
 fn ground_truth_future_matches_later_odometry_and_mission_goal() {
-    let frames = val();
+    for (name, frames) in val_bags() {
+        let (checked, turns) = future_and_goal(frames);
+        eprintln!("{name}: {checked} poses compared, {turns} LEFT/RIGHT goals");
+        assert!(checked > 500, "{name}: only {checked} poses compared");
+        if name == "val" {
+            assert!(turns >= 10, "only {turns} LEFT/RIGHT goals");
+        } else {
+            // the lane changes and swerves give LEFT goals
+            assert!(turns >= 1, "{name}: no LEFT/RIGHT goal");
+        }
+    }
+}
+
+/// Checks the ground-truth future against later odometry and the mission-goal rule;
+/// returns the poses compared and the keyframes with a LEFT/RIGHT goal.
+fn future_and_goal(frames: &[Frame]) -> (usize, usize) {
     let mut checked = 0;
     for (i, f) in frames.iter().enumerate() {
         let o = &f.odom.pose.pose;
@@ -225,12 +263,11 @@ fn ground_truth_future_matches_later_odometry_and_mission_goal() {
         };
         assert_eq!(f.goal.command, want, "keyframe {i}");
     }
-    assert!(checked > 500, "only {checked} poses compared");
     let turns = frames
         .iter()
         .filter(|f| f.goal.command != MissionGoal::FORWARD)
         .count();
-    assert!(turns >= 10, "only {turns} LEFT/RIGHT goals");
+    (checked, turns)
 }
 
 #[test]
@@ -293,8 +330,8 @@ fn readme_commands() -> Vec<GenerateArgs> {
 fn committed_bags_regenerate_byte_for_byte() {
     let cmds = readme_commands();
     assert!(
-        cmds.len() >= 2,
-        "bags/README.md should give the val and train commands"
+        cmds.len() >= 4,
+        "bags/README.md should give the val, train, val_extra and train_extra commands"
     );
     let tmp = tempfile::tempdir().unwrap();
     for (n, mut args) in cmds.into_iter().enumerate() {
@@ -339,7 +376,13 @@ fn committed_bags_regenerate_byte_for_byte() {
 
 #[test]
 fn every_family_is_in_val_and_train() {
-    for name in ["val", "train"] {
+    use agent_driver_scenario::scenes::{CLASSIC_FAMILIES, EXTRA_FAMILIES};
+    for (name, families) in [
+        ("val", &CLASSIC_FAMILIES[..]),
+        ("train", &CLASSIC_FAMILIES[..]),
+        ("val_extra", &EXTRA_FAMILIES[..]),
+        ("train_extra", &EXTRA_FAMILIES[..]),
+    ] {
         let text =
             std::fs::read_to_string(repo().join(format!("bags/{name}.manifest.json"))).unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -349,9 +392,8 @@ fn every_family_is_in_val_and_train() {
             .iter()
             .map(|f| f["family"].as_str().unwrap())
             .collect();
-        for f in agent_driver_scenario::scenes::FAMILIES {
-            assert!(fams.contains(f.name()), "{name} lacks {}", f.name());
-        }
+        let want: std::collections::BTreeSet<&str> = families.iter().map(|f| f.name()).collect();
+        assert_eq!(fams, want, "families of {name}");
     }
 }
 
