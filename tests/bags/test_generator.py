@@ -1,6 +1,6 @@
-"""The committed sample bags (bags/val) read by independent implementations and compared
-with what the scenario generator intended, as its manifest (bags/val.manifest.json)
-records it.
+"""The committed validation bags (bags/val, bags/val_extra) read by independent
+implementations and compared with what the scenario generator intended, as its manifest
+(bags/<bag>.manifest.json) records it.
 
 Oracles: `rosbags` (AnyReader, with our interface types registered from the .msg files in
 msgs/, not from the bag) and `mcap` + `mcap-ros2-support` (decoding with the schema text
@@ -22,8 +22,15 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 REPO = Path(__file__).resolve().parents[2]
-VAL = REPO / 'bags/val'
-MANIFEST = REPO / 'bags/val.manifest.json'
+# every validation bag the generator writes: the classic families (bags/val) and the
+# families added for issue #16 (bags/val_extra); each module fixture runs once per bag
+BAGS = ['val', 'val_extra']
+# per bag: its families and how many standing objects near the ego it holds at least
+EXPECTED = {
+    'val': ({'lead_brake', 'cut_in', 'parked', 'crosswalk', 'jaywalk', 'intersection', 'curve'}, 100),
+    'val_extra': ({'free_road', 'follow_faster', 'follow_slower', 'stop_and_go', 'lane_change',
+                   'naive_collision'}, 40),
+}
 
 ORDER = [
     ('/localization/kinematic_state', 'nav_msgs/msg/Odometry'),
@@ -60,16 +67,21 @@ def yaw_of(q) -> float:
     return 2.0 * math.atan2(q.z, q.w)
 
 
-@pytest.fixture(scope='module')
-def manifest() -> list[dict]:
-    return json.loads(MANIFEST.read_text())['frames']
+@pytest.fixture(scope='module', params=BAGS)
+def bag(request) -> Path:
+    return REPO / 'bags' / request.param
 
 
 @pytest.fixture(scope='module')
-def rosbags_frames() -> list[list[tuple[str, int, object]]]:
+def manifest(bag) -> list[dict]:
+    return json.loads((bag.parent / f'{bag.name}.manifest.json').read_text())['frames']
+
+
+@pytest.fixture(scope='module')
+def rosbags_frames(bag) -> list[list[tuple[str, int, object]]]:
     """Keyframes as lists of (topic, log_time, message), decoded by rosbags."""
     frames: dict[int, list] = defaultdict(list)
-    with AnyReader([VAL], default_typestore=typestore()) as reader:
+    with AnyReader([bag], default_typestore=typestore()) as reader:
         assert {c.topic: c.msgtype for c in reader.connections} == dict(ORDER)
         for conn, log_time, raw in reader.messages():
             frames[log_time].append((conn.topic, log_time, reader.deserialize(raw, conn.msgtype)))
@@ -85,14 +97,14 @@ MCAP_GRID_FRAME = 7
 
 
 @pytest.fixture(scope='module')
-def mcap_frames(manifest) -> list[list[tuple[str, int, object]]]:
+def mcap_frames(bag, manifest) -> list[list[tuple[str, int, object]]]:
     """Keyframes as lists of (topic, log_time, message or None where not decoded)."""
     chosen = {f['stamp_ns'] for f in manifest if f['frame_index'] == MCAP_GRID_FRAME}
     assert len(chosen) >= 7
     frames: dict[int, list] = defaultdict(list)
     factory = DecoderFactory()
     decoders = {}
-    with next(VAL.glob('*.mcap')).open('rb') as f:
+    with next(bag.glob('*.mcap')).open('rb') as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             assert message.data[:4] == b'\x00\x01\x00\x00'
@@ -164,7 +176,7 @@ def cell(x, y):
     return int(math.floor((y + 50) / 0.5)), int(math.floor((x + 50) / 0.5))
 
 
-def test_values_match_the_generator_truth(rosbags_frames, manifest):
+def test_values_match_the_generator_truth(bag, rosbags_frames, manifest):
     families = set()
     standing = 0
     for frame, truth in zip(rosbags_frames, manifest):
@@ -253,8 +265,9 @@ def test_values_match_the_generator_truth(rosbags_frames, manifest):
         assert scene.scene_token == truth['scene_token']
         assert scene.frame_index == truth['frame_index']
         assert scene.frame_token == f"{truth['scene_token']}_{truth['frame_index']:03d}"
-    assert standing > 100
-    assert families == {'lead_brake', 'cut_in', 'parked', 'crosswalk', 'jaywalk', 'intersection', 'curve'}
+    want_families, want_standing = EXPECTED[bag.name]
+    assert standing > want_standing
+    assert families == want_families
 
 
 def test_moving_objects_appear_in_ground_truth_where_they_go(rosbags_frames, manifest):
