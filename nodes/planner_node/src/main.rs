@@ -21,13 +21,15 @@ use agent_driver_interfaces::geometry_msgs::msg::AccelWithCovarianceStamped;
 use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
 use agent_driver_llm_params as llm_params;
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
-use agent_driver_planner::chain::{plan_frame, ChainConfig, FrameInputs, Reasoner, Services};
+use agent_driver_planner::chain::{
+    plan_frame, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, Reasoner, Services, Stage,
+};
 use agent_driver_planner::config::PlannerParams;
 use agent_driver_planner::ego::{EgoTracker, OdomSample};
 use agent_driver_planner::frames::{
     ego_or_standstill, GoalCarry, KeyframeQueue, Pushed, QueuePolicy,
 };
-use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
+use agent_driver_planner::openai::OpenAiReasoner;
 use agent_driver_planner::output;
 use agent_driver_planner::sync::{stamp_ns, Assembler, Part};
 use agent_driver_runtime::diagnostics::{Counter, Diagnostics, Level};
@@ -47,28 +49,16 @@ fn schema() -> Result<ParamSchema, ParamError> {
 }
 
 /// The reasoner the `reasoner` parameter names; `openai` needs usable `llm.*` parameters.
-fn reasoner(node: &RosNode) -> anyhow::Result<Reasoner> {
-    if node.param::<String>("reasoner")? != "openai" {
-        return Ok(Reasoner::Embedded);
+fn reasoner(node: &RosNode, p: &PlannerParams) -> anyhow::Result<Box<dyn Reasoner>> {
+    if p.reasoner != "openai" {
+        return Ok(Box::new(EmbeddedReasoner));
     }
     let client = llm_params::client(node, "llm")
         .context("reasoner is openai but the llm.* parameters are not usable")?;
-    let protocol: String = node.param("openai.protocol")?;
-    let settings = OpenAiSettings {
-        protocol: ToolProtocol::parse(&protocol).unwrap_or_default(),
-        max_tool_calls: node.param::<i64>("openai.max_tool_calls")? as usize,
-        constrained_motion: node.param("openai.constrained_motion")?,
-        temperature: node.param("openai.temperature")?,
-    };
-    Ok(Reasoner::OpenAi(Box::new(OpenAiReasoner {
+    Ok(Box::new(OpenAiReasoner {
         client,
-        settings,
-    })))
-}
-
-fn config(node: &RosNode) -> anyhow::Result<ChainConfig> {
-    let p: PlannerParams = params::config(node.params())?;
-    Ok(p.chain_config())
+        settings: p.openai_settings(),
+    }))
 }
 
 /// Counts what the queue did with a keyframe on `/diagnostics`.
@@ -85,8 +75,9 @@ async fn main() -> anyhow::Result<()> {
         .schema(schema()?)
         .build()
         .context("cannot start planner")?;
-    let cfg = config(&node).context("bad planner parameters")?;
-    let reasoner = reasoner(&node)?;
+    let params: PlannerParams = params::config(node.params()).context("bad planner parameters")?;
+    let cfg: ChainConfig = params.chain_config();
+    let reasoner = reasoner(&node, &params)?;
     let tool_params = ToolParams {
         text_frame: cfg.text_frame,
         ..ToolParams::default()
@@ -107,16 +98,15 @@ async fn main() -> anyhow::Result<()> {
     let llm_invalid = diagnostics.counter("llm_invalid_outputs");
     let dropped = diagnostics.counter("dropped_queue_full");
     let skipped = diagnostics.counter("skipped_busy");
-    let policy: String = node.param("queue.policy")?;
     let queue = Arc::new(KeyframeQueue::new(
-        QueuePolicy::parse(&policy).unwrap_or(QueuePolicy::Queue),
-        node.param::<i64>("queue.size")? as usize,
+        QueuePolicy::parse(&params.queue.policy).unwrap_or(QueuePolicy::Queue),
+        params.queue.size,
     ));
 
     let tracker = Arc::new(Mutex::new(EgoTracker::new()));
     let assembler = Arc::new(Mutex::new(Assembler::new(
-        Duration::from_millis(node.param::<i64>("sync.wait_ms")? as u64),
-        node.param::<i64>("sync.max_pending")? as usize,
+        Duration::from_millis(params.sync.wait_ms),
+        params.sync.max_pending,
     )));
     // every part: into the assembler; complete keyframes go to the queue at once
     let insert = {
@@ -240,19 +230,17 @@ async fn main() -> anyhow::Result<()> {
     let path_pub = node.publisher::<Path>(topics::PATH, qos::default())?;
     let plan_pub = node.publisher::<PlanResult>(topics::PLAN, qos::default())?;
     let trace_pub = node.publisher::<ReasoningTrace>(topics::TRACE, qos::default())?;
-    let ms = |n: &str| -> anyhow::Result<Duration> {
-        Ok(Duration::from_millis(node.param::<i64>(n)? as u64))
-    };
-    let retry = ms("services.retry_after_ms")?;
+    let ms = Duration::from_millis;
+    let retry = ms(params.services.retry_after_ms);
     let tools = dds::DdsTools::new(
         node.service_client::<CallTool>(topics::CALL_TOOL)?,
         node.service_client::<ListTools>(topics::LIST_TOOLS)?,
-        ms("services.call_timeout_ms")?,
+        ms(params.services.call_timeout_ms),
         retry,
     );
     let memory = dds::DdsMemory::new(
         node.service_client::<QueryMemory>(topics::MEMORY_QUERY)?,
-        ms("services.memory_timeout_ms")?,
+        ms(params.services.memory_timeout_ms),
         retry,
     );
     {
@@ -276,20 +264,19 @@ async fn main() -> anyhow::Result<()> {
         };
         queue.set_busy(true);
         let goal = goals.goal_for(k.goal);
-        let mut notes: Vec<String> = Vec::new();
+        let mut notes: Vec<Degradation> = Vec::new();
         if !k.missing.is_empty() {
-            notes.push(format!(
-                "keyframe incomplete, missing: {}",
-                k.missing.join(", ")
+            notes.push(Degradation::KeyframeIncomplete(
+                k.missing.iter().map(|m| m.to_string()).collect(),
             ));
         }
         for p in &k.problems {
-            notes.push(format!("input: {p}"));
+            notes.push(Degradation::InputProblem(p.to_string()));
         }
         let tracked = tracker.lock_or_recover().ego_at(k.stamp_ns, goal);
         let (ego, standstill) = ego_or_standstill(tracked, k.stamp_ns, goal);
         if standstill {
-            notes.push("no odometry for this keyframe: planned from standstill".into());
+            notes.push(Degradation::NoOdometry);
         }
         let local = LocalTools {
             registry: &registry,
@@ -308,32 +295,29 @@ async fn main() -> anyhow::Result<()> {
             missing: &k.missing,
         };
         let queued = released.elapsed().as_secs_f64();
-        let mut out = plan_frame(&inputs, &services, &reasoner, &cfg).await;
+        let mut out = plan_frame(&inputs, &services, reasoner.as_ref(), &cfg).await;
         // the graph's share before the chain: waiting for the keyframe's parts, queueing
-        out.latencies.splice(
+        out.trace.latencies.splice(
             0..0,
             [
-                ("sync".to_string(), k.waited.as_secs_f64()),
-                ("queue".to_string(), queued),
+                (Stage::Sync, k.waited.as_secs_f64()),
+                (Stage::Queue, queued),
             ],
         );
-        if !out.reason.is_empty() {
-            notes.push(out.reason.clone());
-        }
-        out.reason = notes.join("; ");
+        out.trace.degradations.splice(0..0, notes);
         planned.inc();
-        llm_calls.add(u64::from(out.llm_calls));
-        llm_invalid.add(u64::from(out.invalid_outputs));
+        llm_calls.add(u64::from(out.trace.llm.calls));
+        llm_invalid.add(u64::from(out.trace.llm.invalid));
         if out.source == agent_driver_planner::Source::Fallback {
             fallbacks.inc();
         }
-        if !out.reason.is_empty() {
+        if !out.trace.degradations.is_empty() {
             degraded.inc();
             tracing::warn!(
                 "keyframe {}.{:09}: {}",
                 k.stamp.sec,
                 k.stamp.nanosec,
-                out.reason
+                out.reason()
             );
         }
         let speed = ego.speed();
