@@ -308,10 +308,11 @@ def test_constant_velocity_matches_numpy_on_a_rosbags_written_bag(tmp_path: Path
     assert ref['stp3']['col'][3] > 0 and ref['uniad']['col'][3] > 0
 
 
-def test_constant_velocity_matches_numpy_on_bags_val(tmp_path: Path):
-    bag = REPO / 'bags/val'
+@pytest.mark.parametrize('name', ['val', 'val_extra'])
+def test_constant_velocity_matches_numpy_on_bags_val(tmp_path: Path, name: str):
+    bag = REPO / 'bags' / name
     if not (bag / 'metadata.yaml').is_file():
-        pytest.skip('bags/val has not been generated')
+        pytest.skip(f'bags/{name} has not been generated')
     check(bag, tmp_path)
 
 
