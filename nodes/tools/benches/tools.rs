@@ -12,6 +12,7 @@ use agent_driver_tools::frame::{
     layer, Frame, MapLayers, Mode, Object, OccupancyForecast, Prediction, Vec2,
 };
 use agent_driver_tools::grid::{Grid, GridMeta};
+use agent_driver_tools::map::{side_distances, side_distances_walk};
 use agent_driver_tools::occupancy::check_collision;
 use agent_driver_tools::params::ToolParams;
 use agent_driver_tools::ToolRegistry;
@@ -196,6 +197,42 @@ fn bench(c: &mut Criterion) {
         b.iter(|| check_collision(black_box(&frame), black_box(&plan), &cp))
     });
     g.finish();
+
+    // The lateral search alone, row slices against the point-by-point walk it replaced
+    // (same frame, same run): the ego and the five locations of the map calls above, in
+    // base_link (text (x right, y forward) -> base_link (y, -x)).
+    let boundary = frame
+        .map
+        .as_ref()
+        .and_then(|m| m.get(layer::BOUNDARY))
+        .expect("boundary layer");
+    let p = ToolParams::default();
+    let points: Vec<Vec2> = [
+        [0.0, 0.0],
+        [1.5, 5.0],
+        [-3.0, 10.0],
+        [2.0, 20.0],
+        [0.0, 30.0],
+    ]
+    .iter()
+    .map(|t| p.text_frame.from_text(*t))
+    .collect();
+    let mut s = c.benchmark_group("shoulder_search");
+    s.bench_function("row_slices (5 locations)", |b| {
+        b.iter(|| {
+            for q in &points {
+                black_box(side_distances(black_box(boundary), &p, *q));
+            }
+        })
+    });
+    s.bench_function("walk (5 locations)", |b| {
+        b.iter(|| {
+            for q in &points {
+                black_box(side_distances_walk(black_box(boundary), &p, *q));
+            }
+        })
+    });
+    s.finish();
 }
 
 criterion_group! {

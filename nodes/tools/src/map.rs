@@ -192,7 +192,78 @@ pub fn get_lane_category_at_locations(
 /// Lateral distance from `pos` to the nearest cell of `g` on each side (left, right),
 /// searched in a band from `lane_window_back` behind to `lane_window_front` ahead;
 /// `None` when the search leaves the map or passes `lane_search_max`.
+///
+/// Same answer as probing every point of the band with [`Grid::at`] (which
+/// `side_distances_walk` does, and which rotated grids still use): on an axis-aligned grid a
+/// band point's column depends only on its forward offset and its row only on its lateral
+/// offset, so the columns are computed once and each lateral step reads one row slice,
+/// with the very float operations `GridMeta::cell_of` uses.
 pub fn side_distances(g: &Grid, p: &ToolParams, pos: Vec2) -> (Option<f64>, Option<f64>) {
+    if g.meta().origin_yaw != 0.0 {
+        return side_distances_walk(g, p, pos);
+    }
+    let meta = g.meta();
+    let res = meta.resolution;
+    let off = p.grid_offset_cells;
+    let thr = p.lane_threshold as f32;
+    let max_k = (p.lane_search_max / res).ceil() as usize;
+    let back = (p.lane_window_back / res).round() as i64;
+    let front = (p.lane_window_front / res).round() as i64;
+    // Mirrors cell_of's arithmetic on one axis: index of coordinate `v`, or None outside.
+    let index = |v: f64, origin: f64, n: usize| -> Option<usize> {
+        if !v.is_finite() {
+            return None;
+        }
+        let i = ((v - origin) / res + off).floor();
+        if i < 0.0 || i >= n as f64 {
+            return None;
+        }
+        Some(i as usize)
+    };
+    // columns of the band, the same for every lateral step; a point whose x is not
+    // finite is outside whatever its row
+    let cols: Vec<usize> = (-back..=front)
+        .filter_map(|f| index(pos.x + f as f64 * res, meta.origin.x, meta.width))
+        .collect();
+    // usually the columns are consecutive; then a row's test is a branch-free pass over
+    // one run of cells (the compiler vectorises it), else a lookup per column
+    let run = match (cols.first(), cols.last()) {
+        (Some(&a), Some(&b))
+            if b - a + 1 == cols.len() && cols.windows(2).all(|w| w[1] == w[0] + 1) =>
+        {
+            Some(a..b + 1)
+        }
+        _ => None,
+    };
+    let row_hit = |row: usize| -> bool {
+        match &run {
+            Some(r) => r
+                .clone()
+                .fold(false, |hit, c| hit | (g.at_cell(c, row) > thr)),
+            None => cols.iter().any(|&c| g.at_cell(c, row) > thr),
+        }
+    };
+    let search = |dir: f64| -> Option<f64> {
+        if cols.is_empty() {
+            // no band point is inside: the walk stops at k = 0 (or finds nothing)
+            return None;
+        }
+        for k in 0..=max_k {
+            let lat = dir * k as f64 * res;
+            let row = index(pos.y + lat, meta.origin.y, meta.height)?;
+            if row_hit(row) {
+                return Some(k as f64 * res);
+            }
+        }
+        None
+    };
+    (search(1.0), search(-1.0))
+}
+
+/// [`side_distances`] by probing every point of the band with [`Grid::at`]: the general
+/// form, for grids rotated against base_link, and the oracle the fast form is tested against.
+#[doc(hidden)]
+pub fn side_distances_walk(g: &Grid, p: &ToolParams, pos: Vec2) -> (Option<f64>, Option<f64>) {
     let res = g.meta().resolution;
     let thr = p.lane_threshold as f32;
     let max_k = (p.lane_search_max / res).ceil() as usize;
@@ -225,6 +296,9 @@ fn dist_text(d: Option<f64>) -> String {
     d.map_or("uncertain".to_string(), |d| format!("{} m", num(d)))
 }
 
+/// The side-distance search [`distances`] uses (a parameter so tests can run the walk).
+type SideSearch = fn(&Grid, &ToolParams, Vec2) -> (Option<f64>, Option<f64>);
+
 fn distances(
     frame: &Frame,
     p: &ToolParams,
@@ -232,6 +306,26 @@ fn distances(
     layer_name: &str,
     thing: &str,
     current: bool,
+) -> ToolOutput {
+    distances_with(
+        frame,
+        p,
+        locations,
+        layer_name,
+        thing,
+        current,
+        side_distances,
+    )
+}
+
+fn distances_with(
+    frame: &Frame,
+    p: &ToolParams,
+    locations: &[[f64; 2]],
+    layer_name: &str,
+    thing: &str,
+    current: bool,
+    search: SideSearch,
 ) -> ToolOutput {
     let g = match map_or_none(frame).and_then(|m| layer_or_none(m, layer_name)) {
         Ok(g) => g,
@@ -254,7 +348,7 @@ fn distances(
             );
             continue;
         }
-        let (l, r) = side_distances(g, p, pos);
+        let (l, r) = search(g, p, pos);
         lines.push(format!(
             "{subject} distance to left {thing} is {} and right {thing} is {}",
             dist_text(l),
@@ -345,5 +439,180 @@ pub fn get_nearest_pedestrian_crossing(frame: &Frame, p: &ToolParams) -> ToolOut
                 json: json!({"crossing": [round2(t[0]), round2(t[1])], "distance": round2(d)}),
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The row-slice search against the point-by-point walk it replaced, output for output.
+    use super::*;
+    use crate::grid::GridMeta;
+    use crate::textframe::TextFrame;
+    use proptest::prelude::*;
+
+    /// Cell values: absent, faint, at and around the threshold, strong, unknown.
+    const VALUES: [f32; 7] = [0.0, 0.3, 0.5, 0.500_001, 0.9, 1.0, f32::NAN];
+
+    fn grid_strategy() -> impl Strategy<Value = Grid> {
+        (
+            1usize..48,
+            1usize..48,
+            prop_oneof![Just(0.5), Just(0.25), Just(1.0), 0.1f64..2.0],
+            (-30.0f64..5.0, -30.0f64..5.0),
+            0.0f64..0.2,
+            any::<u64>(),
+        )
+            .prop_map(|(w, h, res, (ox, oy), density, seed)| {
+                let mut s = seed | 1;
+                let data = (0..w * h)
+                    .map(|_| {
+                        // xorshift: cheap, deterministic per seed
+                        s ^= s << 13;
+                        s ^= s >> 7;
+                        s ^= s << 17;
+                        let u = (s >> 11) as f64 / (1u64 << 53) as f64;
+                        if u < density {
+                            VALUES[(s % VALUES.len() as u64) as usize]
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                let meta = GridMeta {
+                    resolution: res,
+                    width: w,
+                    height: h,
+                    origin: Vec2::new(ox, oy),
+                    origin_yaw: 0.0,
+                };
+                Grid::new(meta, data).unwrap()
+            })
+    }
+
+    fn params_strategy() -> impl Strategy<Value = ToolParams> {
+        (
+            prop_oneof![Just(TextFrame::Paper), Just(TextFrame::Rep103)],
+            prop_oneof![Just(0.0), Just(0.5), 0.0f64..0.99],
+            prop_oneof![Just(0.5), 0.0f64..1.0],
+            prop_oneof![Just(2.5), 0.0f64..6.0],
+            prop_oneof![Just(2.0), 0.0f64..6.0],
+            prop_oneof![Just(50.0), 0.1f64..60.0],
+        )
+            .prop_map(|(tf, off, thr, back, front, max)| ToolParams {
+                text_frame: tf,
+                grid_offset_cells: off,
+                lane_threshold: thr,
+                lane_window_back: back,
+                lane_window_front: front,
+                lane_search_max: max,
+                ..ToolParams::default()
+            })
+    }
+
+    /// Locations near and on cell edges (quarter cells of 0.5 m), anywhere, and far off.
+    fn location() -> impl Strategy<Value = [f64; 2]> {
+        prop_oneof![
+            (-160i32..160, -160i32..160).prop_map(|(a, b)| [a as f64 * 0.125, b as f64 * 0.125]),
+            (-40.0f64..40.0, -40.0f64..40.0).prop_map(|(a, b)| [a, b]),
+            Just([0.0, 0.0]),
+            Just([1e300, -1e300]),
+        ]
+    }
+
+    fn frame_with(layer_name: &str, g: Grid) -> Frame {
+        let mut map = MapLayers::default();
+        map.layers.insert(layer_name.into(), g);
+        Frame {
+            map: Some(map),
+            ..Frame::default()
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
+
+        #[test]
+        fn fast_search_gives_the_walks_text_and_json(
+            g in grid_strategy(),
+            p in params_strategy(),
+            locs in proptest::collection::vec(location(), 1..8),
+            divider in any::<bool>(),
+            current in any::<bool>(),
+        ) {
+            let (name, thing) = if divider {
+                (layer::LANE_DIVIDER, "lane divider")
+            } else {
+                (layer::BOUNDARY, "shoulder")
+            };
+            let locs = if current { vec![[0.0, 0.0]] } else { locs };
+            let f = frame_with(name, g);
+            let fast = distances_with(&f, &p, &locs, name, thing, current, side_distances);
+            let walk = distances_with(&f, &p, &locs, name, thing, current, side_distances_walk);
+            prop_assert_eq!(fast.text, walk.text);
+            prop_assert_eq!(fast.json, walk.json);
+        }
+
+        #[test]
+        fn fast_search_gives_the_walks_distances_anywhere(
+            g in grid_strategy(),
+            p in params_strategy(),
+            x in prop_oneof![-60.0f64..60.0, Just(f64::NAN), Just(f64::INFINITY), Just(-1e308)],
+            y in prop_oneof![-60.0f64..60.0, Just(f64::NAN), Just(f64::NEG_INFINITY), Just(1e308)],
+        ) {
+            let pos = Vec2::new(x, y);
+            let fast = side_distances(&g, &p, pos);
+            let walk = side_distances_walk(&g, &p, pos);
+            // bit for bit, so NaN-free results compare exactly
+            prop_assert_eq!(format!("{fast:?}"), format!("{walk:?}"));
+        }
+    }
+
+    #[test]
+    fn reference_sized_frames_agree_with_the_walk() {
+        // the reference's 200 x 200 grid, a boundary far off to one side only: the case
+        // where the walk reads the most cells
+        let meta = GridMeta::reference();
+        let data = (0..40_000)
+            .map(|i| if i / 200 == 190 { 0.9 } else { 0.0 })
+            .collect();
+        let f = frame_with(layer::BOUNDARY, Grid::new(meta, data).unwrap());
+        let p = ToolParams::default();
+        for x in -60..60 {
+            let locs: Vec<[f64; 2]> = (-60..60)
+                .map(|y| [x as f64 * 0.9, y as f64 * 0.9])
+                .collect();
+            let fast = distances_with(
+                &f,
+                &p,
+                &locs,
+                layer::BOUNDARY,
+                "shoulder",
+                false,
+                side_distances,
+            );
+            let walk = distances_with(
+                &f,
+                &p,
+                &locs,
+                layer::BOUNDARY,
+                "shoulder",
+                false,
+                side_distances_walk,
+            );
+            assert_eq!(fast, walk);
+        }
+        // and a rotated grid goes through the walk itself
+        let rotated = Grid::new(
+            GridMeta {
+                origin_yaw: 0.3,
+                ..meta
+            },
+            vec![0.9; 40_000],
+        )
+        .unwrap();
+        assert_eq!(
+            side_distances(&rotated, &p, Vec2::new(1.0, 2.0)),
+            side_distances_walk(&rotated, &p, Vec2::new(1.0, 2.0))
+        );
     }
 }
