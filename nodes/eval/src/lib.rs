@@ -229,31 +229,32 @@ pub fn score_plans(
 }
 
 /// `agent_driver eval`: score recorded plans (and baselines) against a scenario bag.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct EvalArgs {
     /// The scenario bag that was replayed (ground truth, odometry, scenes).
-    #[arg(long, value_name = "BAG")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "BAG"))]
     pub scenario: PathBuf,
     /// Bags of recorded PlanResults, one table row each; `LABEL=BAG` names the row
     /// (default: the bag's file name).
-    #[arg(value_name = "[LABEL=]PLAN_BAG")]
+    #[cfg_attr(feature = "cli", arg(value_name = "[LABEL=]PLAN_BAG"))]
     pub plans: Vec<String>,
     /// Topic of the PlanResults in the plan bags.
-    #[arg(long, default_value = agent_driver_interfaces::topics::PLAN)]
+    #[cfg_attr(feature = "cli", arg(long, default_value = agent_driver_interfaces::topics::PLAN))]
     pub plan_topic: String,
     /// Also score the baselines computed from the scenario bag: constant velocity,
     /// ego-only (constant acceleration and yaw rate from the 2 s history), expert.
-    #[arg(long)]
+    #[cfg_attr(feature = "cli", arg(long))]
     pub baselines: bool,
     /// Score keyframes without a usable plan as the constant-velocity plan (flagged)
     /// instead of failing.
-    #[arg(long)]
+    #[cfg_attr(feature = "cli", arg(long))]
     pub allow_missing: bool,
     /// Write the report, with per-frame values, as JSON to FILE.
-    #[arg(long, value_name = "FILE")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FILE"))]
     pub json: Option<PathBuf>,
     /// Write one BEV PNG per scene (and planner run) into DIR.
-    #[arg(long, value_name = "DIR")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "DIR"))]
     pub plot: Option<PathBuf>,
 }
 

@@ -6,7 +6,6 @@
 //! with `agent_driver_eval` in both conventions. Deterministic: no timing enters the
 //! table or the JSON.
 
-use agent_driver_interfaces::topics;
 use std::path::{Path, PathBuf};
 
 use agent_driver_eval::scenario::{load_scenario, Plan, PlanSet};
@@ -28,27 +27,31 @@ use crate::latency::summarise_plan_bag;
 use crate::{experience_records, read_bag, ScenarioKeyframe, Skips};
 
 /// Options of `agent_driver ablate`.
-#[derive(clap::Args, Debug, Clone)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct AblateArgs {
     /// The scenario bag to plan and score (see docs/bags.md).
-    #[arg(long, value_name = "BAG", required_unless_present = "latency")]
+    #[cfg_attr(
+        feature = "cli",
+        arg(long, value_name = "BAG", required_unless_present = "latency")
+    )]
     pub bag: Option<PathBuf>,
     /// Training scenario bags the experience memory is built from.
-    #[arg(long, num_args = 1.., value_name = "BAG", required_unless_present = "latency")]
+    #[cfg_attr(feature = "cli", arg(long, num_args = 1.., value_name = "BAG", required_unless_present = "latency"))]
     pub train_bags: Vec<PathBuf>,
     /// The commonsense rule directory [default: the package's `params/commonsense`:
     /// `share/agent_driver` of the install, or the checkout; `agent_driver` fills it in].
-    #[arg(long, value_name = "DIR")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "DIR"))]
     pub commonsense: Option<PathBuf>,
     /// Also write the report as JSON to FILE.
-    #[arg(long, value_name = "FILE")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FILE"))]
     pub json: Option<PathBuf>,
     /// Instead: summarise the per-stage latencies of the PlanResults in a recorded plan
     /// bag (e.g. the demo's), and the keyframes per second.
-    #[arg(long, value_name = "PLAN_BAG", conflicts_with_all = ["bag", "train_bags"])]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "PLAN_BAG", conflicts_with_all = ["bag", "train_bags"]))]
     pub latency: Option<PathBuf>,
     /// The PlanResult topic of `--latency`.
-    #[arg(long, default_value = topics::PLAN)]
+    #[cfg_attr(feature = "cli", arg(long, default_value = agent_driver_interfaces::topics::PLAN))]
     pub topic: String,
 }
 

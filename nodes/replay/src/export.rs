@@ -33,30 +33,31 @@ use serde::{Deserialize, Serialize};
 use crate::{read_bag, ScenarioKeyframe, Skips};
 
 /// Options of `agent_driver export`.
-#[derive(clap::Args, Debug, Clone)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "cli", derive(clap::Args))]
 pub struct ExportArgs {
     /// Scenario bags (rosbag2 directories, .mcap or .db3 files, see docs/bags.md).
-    #[arg(required = true, num_args = 1.., value_name = "BAG")]
+    #[cfg_attr(feature = "cli", arg(required = true, num_args = 1.., value_name = "BAG"))]
     pub bags: Vec<PathBuf>,
     /// The JSONL file to write (default: standard output).
-    #[arg(long, value_name = "FILE")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "FILE"))]
     pub out: Option<PathBuf>,
     /// Keep each keyframe with this probability (0 < RATIO <= 1).
-    #[arg(long, default_value_t = 1.0, value_parser = parse_ratio)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 1.0, value_parser = parse_ratio))]
     pub ratio: f64,
     /// Seed of the sampling (same seed, same subset).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "cli", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// Text-layer convention of the prompts: paper or rep103.
-    #[arg(long, default_value = "paper", value_parser = parse_text_frame)]
+    #[cfg_attr(feature = "cli", arg(long, default_value = "paper", value_parser = parse_text_frame))]
     pub text_frame: TextFrame,
     /// The commonsense rule directory [default: the package's `params/commonsense`:
     /// `share/agent_driver` of the install, or the checkout; `agent_driver` fills it in].
-    #[arg(long, value_name = "DIR")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "DIR"))]
     pub commonsense: Option<PathBuf>,
     /// An experience store (`agent_driver memory build`): the user message then carries
     /// the nearest experience, as the planner's would (never the keyframe's own record).
-    #[arg(long, value_name = "STORE")]
+    #[cfg_attr(feature = "cli", arg(long, value_name = "STORE"))]
     pub memory: Option<PathBuf>,
 }
 
@@ -79,6 +80,8 @@ pub fn check_ratio(r: f64) -> Result<f64, String> {
     }
 }
 
+// the `--ratio` / `--text-frame` parsers of the command line (and the tests)
+#[cfg_attr(not(feature = "cli"), allow(dead_code))]
 fn parse_ratio(s: &str) -> Result<f64, String> {
     let r: f64 = s
         .trim()
@@ -87,6 +90,8 @@ fn parse_ratio(s: &str) -> Result<f64, String> {
     check_ratio(r)
 }
 
+// the `--ratio` / `--text-frame` parsers of the command line (and the tests)
+#[cfg_attr(not(feature = "cli"), allow(dead_code))]
 fn parse_text_frame(s: &str) -> Result<TextFrame, String> {
     TextFrame::parse(s).ok_or_else(|| format!("unknown text frame {s:?} (paper or rep103)"))
 }
