@@ -30,6 +30,21 @@ fn main() -> Result<()> {
     let text = std::fs::read_to_string(manifest)
         .with_context(|| format!("reading {}", manifest.display()))?;
     let m: serde_json::Value = serde_json::from_str(&text).context("parsing the manifest")?;
+    // the ground-truth future's 3 s speed and displacement, per keyframe
+    let gt: BTreeMap<i64, (f64, f64)> = m["frames"]
+        .as_array()
+        .context("manifest without frames")?
+        .iter()
+        .filter_map(|f| {
+            let pts: Vec<[f64; 2]> = f["gt_future"]
+                .as_array()?
+                .iter()
+                .filter_map(|p| Some([p[0].as_f64()?, p[1].as_f64()?]))
+                .collect();
+            (pts.len() == 6).then(|| (f["stamp_ns"].as_i64(), speed_and_reach(&pts)))
+        })
+        .filter_map(|(k, v)| Some((k?, v)))
+        .collect();
     let family: BTreeMap<i64, String> = m["frames"]
         .as_array()
         .context("manifest without frames")?
@@ -55,6 +70,37 @@ fn main() -> Result<()> {
         let plans = plan_set(&keyframes.frames, &outcomes);
         let run = score_plans(&scenario.frames, config.name, &plans, true)?;
         let per_family = by_family(&run.frames, &family)?;
+        println!(
+            "{}: family | frames | ST-P3 L2 avg | ST-P3 coll avg % | UniAD L2 avg | UniAD coll avg % | speed@3s within 0.5 m/s | 3 s displacement within 1.5 m | mean speed@3s - GT | mean displacement - GT",
+            config.name
+        );
+        for (name, metrics) in &per_family {
+            let mine: Vec<&FrameResult> = run
+                .frames
+                .iter()
+                .filter(|f| family.get(&f.stamp_ns) == Some(name))
+                .collect();
+            let (mut speed_ok, mut reach_ok, mut dv, mut dd) = (0, 0, 0.0, 0.0);
+            for f in &mine {
+                let (v, d) = speed_and_reach(&f.waypoints);
+                let (vg, dg) = gt.get(&f.stamp_ns).copied().unwrap_or((f64::NAN, f64::NAN));
+                speed_ok += usize::from((v - vg).abs() <= 0.5);
+                reach_ok += usize::from((d - dg).abs() <= 1.5);
+                dv += v - vg;
+                dd += d - dg;
+            }
+            let n = mine.len();
+            let h = |c: &str, k: &str, i: usize| metrics[c][k][i].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "| {name} | {n} | {:.3} | {:.3} | {:.3} | {:.3} | {speed_ok}/{n} | {reach_ok}/{n} | {:+.2} | {:+.2} |",
+                h("stp3", "l2", 3),
+                h("stp3", "collision_percent", 3),
+                h("uniad", "l2", 3),
+                h("uniad", "collision_percent", 3),
+                dv / n as f64,
+                dd / n as f64
+            );
+        }
         let sources: BTreeMap<i64, (bool, bool)> = keyframes
             .frames
             .iter()
@@ -118,4 +164,10 @@ fn by_family(
         }
     }
     Ok(out)
+}
+
+/// Speed over the last 0.5 s step and distance from the ego at 3 s of a 6-waypoint plan.
+fn speed_and_reach(w: &[[f64; 2]]) -> (f64, f64) {
+    let (a, b) = (w[4], w[5]);
+    ((b[0] - a[0]).hypot(b[1] - a[1]) / 0.5, b[0].hypot(b[1]))
 }
