@@ -14,17 +14,13 @@ use std::time::Instant;
 use agent_driver_interfaces::agent_driver_msgs::srv::{
     AddExperience, AddExperienceResponse, QueryMemory,
 };
+use agent_driver_interfaces::topics;
 use agent_driver_llm::LlmClient;
 use agent_driver_llm_params as llm_params;
 use agent_driver_memory::{Commonsense, ExperienceStore, Memory, MemoryServiceParams, OpenOptions};
 use agent_driver_runtime::params::{self, ParamError};
 use agent_driver_runtime::{ParamSchema, RosNode};
 use anyhow::Context as _;
-
-/// The query service.
-const QUERY_SERVICE: &str = "/agent_driver/memory/query";
-/// The insert service.
-const ADD_SERVICE: &str = "/agent_driver/memory/add_experience";
 
 /// The node's parameters: [`MemoryServiceParams`] and the shared `llm.*` section.
 fn schema() -> Result<ParamSchema, ParamError> {
@@ -95,8 +91,8 @@ async fn main() -> anyhow::Result<()> {
         "memory_service ready"
     );
 
-    let query_server = node.service_server::<QueryMemory>(QUERY_SERVICE)?;
-    let add_server = node.service_server::<AddExperience>(ADD_SERVICE)?;
+    let query_server = node.service_server::<QueryMemory>(topics::MEMORY_QUERY)?;
+    let add_server = node.service_server::<AddExperience>(topics::MEMORY_ADD_EXPERIENCE)?;
     let queries = {
         let node = node.clone();
         let memory = memory.clone();
