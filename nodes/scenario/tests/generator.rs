@@ -428,3 +428,58 @@ fn bad_arguments_are_errors_not_panics() {
     a.out = tmp.path().to_path_buf();
     assert!(generate(&a).is_err());
 }
+
+/// The added families as the committed `bags/val_extra` holds them, in the evaluation's
+/// convention: on free road the ego's speed never changes within a scene; in
+/// naive_collision the constant-velocity plan from the first keyframe runs into a
+/// ground-truth vehicle cell while the expert's future does not.
+#[test]
+fn val_extra_free_road_keeps_speed_and_the_naive_plan_collides() {
+    let frames = val_extra();
+    let text = std::fs::read_to_string(repo().join("bags/val_extra.manifest.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let family: std::collections::BTreeMap<u64, String> = v["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["stamp_ns"].as_u64().unwrap(),
+                f["family"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let (mut free, mut naive) = (0, 0);
+    for (i, f) in frames.iter().enumerate() {
+        let fam = family[&f.stamp].as_str();
+        let speed = f.odom.twist.twist.linear.x;
+        if fam == "free_road" && f.scene.frame_index > 0 {
+            let prev = frames[i - 1].odom.twist.twist.linear.x;
+            assert!((speed - prev).abs() < 0.05, "free road: {prev} -> {speed}");
+            free += 1;
+        }
+        if fam == "naive_collision" && f.scene.frame_index == 0 {
+            let cv = (0..6).any(|j| {
+                any_occupied(
+                    &f.gt_veh.frames[j],
+                    eval_box(speed * 0.5 * (j + 1) as f64, 0.0),
+                )
+            });
+            assert!(
+                cv,
+                "the constant-velocity plan misses the obstacle at {}",
+                f.stamp
+            );
+            let gt = (0..6).any(|j| {
+                let p = &f.future.poses[j].pose.position;
+                any_occupied(&f.gt_veh.frames[j], eval_box(p.x, p.y))
+            });
+            assert!(!gt, "the expert hits a vehicle at {}", f.stamp);
+            naive += 1;
+        }
+    }
+    assert!(
+        free >= 40 && naive >= 2,
+        "{free} free-road keyframes, {naive} naive scenes"
+    );
+}
