@@ -541,6 +541,7 @@ impl RosNode {
             reply_topic,
             participant,
             local_key: key,
+            answered: Mutex::default(),
         })
     }
 
@@ -798,6 +799,15 @@ fn local_servers() -> &'static Mutex<HashSet<LocalServer>> {
 /// drops the reply for good (rmw servers wait too, for up to 100 ms).
 const REPLY_READER_WAIT: Duration = Duration::from_secs(1);
 
+/// How long a server waits before its first reply to a client whose reply reader it has
+/// discovered: RustDDS matches the reply writer to a discovered reader on another thread,
+/// and a reply written before that match reaches the client as a GAP, lost for good
+/// (seen in captures with rclpy clients that started together with the graph).
+const FIRST_REPLY_SETTLE: Duration = Duration::from_millis(50);
+
+/// Clients remembered as answered, per server, before the set starts over.
+const ANSWERED_CLIENTS_MAX: usize = 4096;
+
 /// How long a fresh client waits after first discovering a server before its first
 /// request, so the server has matched the client's endpoints (a ROS server that has
 /// not matched our reply reader yet would drop the reply).
@@ -897,6 +907,8 @@ pub struct RosServiceServer<S: RosService> {
     reply_topic: String,
     participant: DomainParticipant,
     local_key: LocalServer,
+    /// Request writers already answered: their reply readers are matched.
+    answered: Mutex<HashSet<[u8; 16]>>,
 }
 
 impl<S: RosService> Drop for RosServiceServer<S> {
@@ -940,10 +952,19 @@ impl<S: RosService> RosServiceServer<S> {
     /// Answers the request `id`, after waiting (bounded) until the client's reply
     /// reader is discovered so the reply is not dropped.
     pub async fn respond(&self, id: RequestId, response: S::Response) -> Result<(), ServeError> {
-        if !self.requester_reader_known(&id) {
-            if poll_until(REPLY_READER_WAIT, || self.requester_reader_known(&id)).await {
-                // Discovery and writer matching run on different RustDDS threads.
-                tokio::time::sleep(Duration::from_millis(20)).await;
+        let first_reply = {
+            let mut answered = self.answered.lock_or_recover();
+            if answered.len() >= ANSWERED_CLIENTS_MAX {
+                answered.clear();
+            }
+            answered.insert(*id.writer_gid.as_bytes())
+        };
+        if first_reply {
+            if self.requester_reader_known(&id)
+                || poll_until(REPLY_READER_WAIT, || self.requester_reader_known(&id)).await
+            {
+                // discovery and writer matching run on different RustDDS threads
+                tokio::time::sleep(FIRST_REPLY_SETTLE).await;
             } else {
                 tracing::debug!(service = %self.service, "client reply reader not discovered; replying anyway");
             }
