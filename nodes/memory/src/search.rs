@@ -202,13 +202,7 @@ impl KeyIndex {
         // A fixed row length (the common history sizes) lets the compiler unroll and
         // vectorise the row completely.
         let (qb, wb) = (blocks(q), blocks(w));
-        let best = match self.stride / LANES {
-            2 => scan::<2>(&self.data, &qb, &wb, k),
-            3 => scan::<3>(&self.data, &qb, &wb, k),
-            4 => scan::<4>(&self.data, &qb, &wb, k),
-            5 => scan::<5>(&self.data, &qb, &wb, k),
-            _ => scan_dyn(&self.data, &qb, &wb, k),
-        };
+        let best = scan_rows(&self.data, &qb, &wb, k);
         best.into_iter()
             .map(|(distance, row)| {
                 let distance = f64::from(distance);
@@ -220,6 +214,65 @@ impl KeyIndex {
                 }
             })
             .collect()
+    }
+}
+
+/// The best `k` (distance, row) pairs of `data`, ascending, ties to the lower row: with
+/// 256-bit vectors where the CPU has AVX2, else the baseline (SSE2) build of the same code.
+fn scan_rows(
+    data: &[[f32; LANES]],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above), the only requirement of
+        // scan_rows_avx2's target_feature.
+        return unsafe { scan_rows_avx2(data, q, w, k) };
+    }
+    scan_rows_baseline(data, q, w, k)
+}
+
+/// [`scan_rows`] for any x86-64 (or other) CPU.
+fn scan_rows_baseline(
+    data: &[[f32; LANES]],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
+    scan_by_width(data, q, w, k)
+}
+
+/// [`scan_rows`] compiled for AVX2. The same IEEE operations per lane in the same order:
+/// Rust neither fuses multiply-adds nor reassociates sums, and AVX2 is enabled without
+/// FMA, so wider vectors give bit-identical distances (tested against the baseline).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn scan_rows_avx2(
+    data: &[[f32; LANES]],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
+    scan_by_width(data, q, w, k)
+}
+
+/// A fixed row length (the common history sizes) lets the compiler unroll and vectorise
+/// the row completely; inlined into each caller, so each gets its own vector width.
+#[inline(always)]
+fn scan_by_width(
+    data: &[[f32; LANES]],
+    q: &[[f32; LANES]],
+    w: &[[f32; LANES]],
+    k: usize,
+) -> Vec<(f32, usize)> {
+    match q.len() {
+        2 => scan::<2>(data, q, w, k),
+        3 => scan::<3>(data, q, w, k),
+        4 => scan::<4>(data, q, w, k),
+        5 => scan::<5>(data, q, w, k),
+        _ => scan_dyn(data, q, w, k),
     }
 }
 
@@ -246,7 +299,7 @@ impl TopK {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn offer(&mut self, d: f32, row: usize) {
         // Strictly less: an equal distance at a later row loses the tie.
         if self.best.len() < self.k || d < self.worst {
@@ -260,11 +313,12 @@ impl TopK {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn lanes_sum(acc: [f32; LANES]) -> f32 {
     ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
 }
 
+#[inline(always)]
 fn scan<const B: usize>(
     data: &[[f32; LANES]],
     q: &[[f32; LANES]],
@@ -288,6 +342,7 @@ fn scan<const B: usize>(
     top.best
 }
 
+#[inline(always)]
 fn scan_dyn(
     data: &[[f32; LANES]],
     q: &[[f32; LANES]],
@@ -506,6 +561,72 @@ mod tests {
                     (h.distance - d).abs() < 1e-5 * d.max(1.0),
                     "history_dim {history_dim}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_scan_is_bit_identical_to_the_baseline_scan() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            let mut seed = 0x2545_f491_u64;
+            let mut next = move || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                seed >> 11
+            };
+            // every unrolled width and the generic loop; coarse values (many ties) and
+            // fine ones (rounding differences would show); raw and standardised weights
+            for history_dim in [1, 6, 10, 14, 18, 30] {
+                for coarse in [true, false] {
+                    let mut ix = KeyIndex::new(history_dim);
+                    let mut value = || {
+                        let u = next();
+                        if coarse {
+                            (u % 3) as f64 * 0.5
+                        } else {
+                            (u as f64 / (1u64 << 53) as f64 - 0.5) * 37.0
+                        }
+                    };
+                    let mut keys = Vec::new();
+                    for i in 0..3_000 {
+                        let k = ExperienceKey {
+                            ego: (0..9).map(|_| value()).collect(),
+                            goal: (0..3).map(|_| value()).collect(),
+                            history: (0..history_dim).map(|_| value()).collect(),
+                        };
+                        ix.push(i, &k).unwrap();
+                        keys.push(k);
+                    }
+                    for (qi, q) in keys.iter().step_by(97).enumerate() {
+                        let cfg = SearchConfig {
+                            standardize: qi % 2 == 1,
+                            ..SearchConfig::default()
+                        };
+                        let w: Vec<f32> = ix
+                            .column_weights(&cfg)
+                            .into_iter()
+                            .map(|w| w as f32)
+                            .collect();
+                        let mut qv = Vec::new();
+                        ix.write_row(q, &mut qv);
+                        let (qb, wb) = (blocks(&qv), blocks(&w));
+                        let k = [1, 3, 10, 3_000][qi % 4];
+                        let bits = |v: Vec<(f32, usize)>| {
+                            v.into_iter()
+                                .map(|(d, r)| (d.to_bits(), r))
+                                .collect::<Vec<_>>()
+                        };
+                        // SAFETY: AVX2 is present (checked above)
+                        let wide = unsafe { scan_rows_avx2(&ix.data, &qb, &wb, k) };
+                        assert_eq!(
+                            bits(wide),
+                            bits(scan_rows_baseline(&ix.data, &qb, &wb, k)),
+                            "history {history_dim} coarse {coarse} query {qi}"
+                        );
+                    }
+                }
             }
         }
     }
