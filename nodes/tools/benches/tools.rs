@@ -233,6 +233,31 @@ fn bench(c: &mut Criterion) {
         })
     });
     s.finish();
+
+    // Where a single-lookup call spends its time: the function alone against the whole
+    // registry call (JSON argument parsing, dispatch) on the same arguments.
+    let traj_pts: Vec<[f64; 2]> = vec![
+        [0.0, 2.0],
+        [0.1, 4.0],
+        [0.2, 6.0],
+        [0.4, 8.0],
+        [0.6, 10.0],
+        [0.9, 12.0],
+    ];
+    let mut d = c.benchmark_group("drivable_split");
+    d.bench_function(
+        "check_drivable_of_planned_trajectory (function only)",
+        |b| {
+            b.iter(|| {
+                agent_driver_tools::map::check_drivable_of_planned_trajectory(
+                    black_box(&frame),
+                    &p,
+                    black_box(&traj_pts),
+                )
+            })
+        },
+    );
+    d.finish();
 }
 
 criterion_group! {
