@@ -230,25 +230,8 @@ fn ego_on_road(scene: &Scene, states: &[Vec<Snap>]) -> bool {
 /// Keyframes at which a constant-velocity plan (straight ahead at the current speed) runs
 /// into a true box within 3 s.
 pub fn naive_conflicts(scene: &Scene, states: &[Vec<Snap>], frames: usize) -> usize {
-    let ego = &scene.world.agents[0];
     (0..frames)
-        .filter(|k| {
-            let i = k * STEPS_PER_KEYFRAME;
-            let e = states[i][0];
-            (1..=GT_STEPS).any(|j| {
-                let t = j as f64 * 0.5;
-                let p = e.pose.p + geom::V2::unit(e.pose.yaw) * (e.v * t);
-                let b = ego.obox(geom::Pose2 { p, yaw: e.pose.yaw });
-                let snaps = &states[i + j * STEPS_PER_KEYFRAME];
-                scene
-                    .world
-                    .agents
-                    .iter()
-                    .enumerate()
-                    .skip(1)
-                    .any(|(n, a)| b.overlaps(&a.obox(snaps[n].pose)))
-            })
-        })
+        .filter(|&k| naive_collides_at(scene, states, k, 0))
         .count()
 }
 
