@@ -33,9 +33,11 @@ planner:
       rerank: false               # ask memory_service to re-rank with its LLM
     fallback:
       stop_decel: 2.0             # m/s^2 of the last-resort comfortable stop
-    limits:                       # a motion plan beyond these is rejected
+    limits:                       # a motion plan beyond these is implausible (docs/planner.md, safety cascade)
       max_speed: 40.0
-      max_accel: 12.0
+      max_accel: 4.0              # comfort band, m/s^2 (braking or accelerating)
+      max_jerk: 10.0              # comfort band, m/s^3
+      emergency_decel: 8.0        # m/s^2, the emergency stop only
       max_lateral_jump: 2.5
     embedded:
       experience_weight: 0.5      # weight of the retrieved path at score 1

@@ -168,6 +168,8 @@ class PlanResult(IdlStruct, typename="agent_driver_msgs::msg::dds_::PlanResult_"
     prompt_tokens: t.uint32 = 0
     completion_tokens: t.uint32 = 0
     invalid_outputs: t.uint32 = 0
+    safety_candidate: str = ""
+    safety_outcome: t.uint8 = 0
 
 
 @dataclass

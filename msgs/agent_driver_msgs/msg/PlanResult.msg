@@ -24,3 +24,19 @@ uint32 llm_calls
 uint32 prompt_tokens
 uint32 completion_tokens
 uint32 invalid_outputs
+# the safety cascade (docs/planner.md): which candidate went out ...
+string CANDIDATE_PROPOSAL="proposal"
+string CANDIDATE_REFLECTED="reflected"
+string CANDIDATE_BRAKING="braking"
+string CANDIDATE_EMBEDDED="embedded"
+string CANDIDATE_COMFORTABLE_STOP="comfortable_stop"
+string CANDIDATE_EMERGENCY_STOP="emergency_stop"
+string safety_candidate
+# ... and how the cascade ended: the proposal was clear; it was flagged and the
+# candidate is the first clear one; every candidate was flagged and the candidate is the
+# least bad (its first collision latest); self-reflection was off and nothing was checked
+uint8 SAFETY_PROPOSAL_CLEAR=0
+uint8 SAFETY_REPLACED=1
+uint8 SAFETY_ALL_FLAGGED=2
+uint8 SAFETY_UNCHECKED=3
+uint8 safety_outcome

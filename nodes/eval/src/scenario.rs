@@ -318,7 +318,7 @@ fn read_forecast(
 }
 
 /// One plan read from a plan bag.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Plan {
     /// Waypoints after self-reflection (`base_link`), as published.
     pub waypoints: Vec<[f64; 2]>,
@@ -326,6 +326,8 @@ pub struct Plan {
     pub before_reflection: Vec<[f64; 2]>,
     /// `PlanResult.source`.
     pub source: String,
+    /// `PlanResult.safety_candidate` (empty in plan bags from before it).
+    pub safety_candidate: String,
 }
 
 impl Plan {
@@ -348,7 +350,41 @@ pub struct PlanSet {
     pub duplicates: usize,
 }
 
-/// Reads the `PlanResult`s of a plan bag.
+/// The fields a `PlanResult` had before the safety cascade's (`safety_candidate`,
+/// `safety_outcome`) were appended: what a plan bag recorded before them holds. CDR is
+/// positional, so this prefix decodes from either version.
+#[derive(serde::Deserialize)]
+struct PlanResultPrefix {
+    header: agent_driver_interfaces::std_msgs::msg::Header,
+    waypoints: Vec<Point>,
+    _text_frame_waypoints: Vec<Point>,
+    waypoints_before_reflection: Vec<Point>,
+    _driving_plan: String,
+    source: String,
+}
+
+/// A plan bag's `PlanResult`, of this version or of one before the safety fields (those
+/// are then empty).
+fn decode_plan(m: &BagMessage) -> Result<PlanResult, EvalError> {
+    let full = decode::<PlanResult>(m);
+    if full.is_ok()
+        || &*m.type_name != <PlanResult as agent_driver_interfaces::RosMessage>::TYPE_NAME
+    {
+        return full;
+    }
+    match agent_driver_interfaces::from_cdr::<PlanResultPrefix>(&m.data) {
+        Ok(p) => Ok(PlanResult {
+            header: p.header,
+            waypoints: p.waypoints,
+            waypoints_before_reflection: p.waypoints_before_reflection,
+            source: p.source,
+            ..PlanResult::default()
+        }),
+        Err(_) => full,
+    }
+}
+
+/// Reads the `PlanResult`s of a plan bag (of this message version or the one before).
 pub fn load_plans(path: &Path, topic: &str) -> Result<PlanSet, EvalError> {
     let reader = BagReader::open(path)?;
     for d in reader.damage() {
@@ -362,12 +398,13 @@ pub fn load_plans(path: &Path, topic: &str) -> Result<PlanSet, EvalError> {
     }
     let mut set = PlanSet::default();
     for m in reader.messages_filtered(&MessageFilter::new().topics([topic])) {
-        let msg = decode::<PlanResult>(m)?;
+        let msg = decode_plan(m)?;
         let pts = |v: &[Point]| v.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>();
         let plan = Plan {
             waypoints: pts(&msg.waypoints),
             before_reflection: pts(&msg.waypoints_before_reflection),
             source: msg.source.clone(),
+            safety_candidate: msg.safety_candidate.clone(),
         };
         if set
             .plans

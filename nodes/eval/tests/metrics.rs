@@ -58,6 +58,7 @@ fn two_frames() -> Vec<agent_driver_eval::FrameResult> {
                 waypoints: w.to_vec(),
                 before_reflection: w.to_vec(),
                 source: "embedded".into(),
+                ..Plan::default()
             },
         );
     }
@@ -201,6 +202,7 @@ fn missing_and_invalid_plans() {
             waypoints: gt.clone(),
             before_reflection: gt.clone(),
             source: "llm".into(),
+            ..Plan::default()
         },
     );
     set.plans.insert(
@@ -209,6 +211,7 @@ fn missing_and_invalid_plans() {
             waypoints: gt[..5].to_vec(),
             before_reflection: vec![],
             source: "llm".into(),
+            ..Plan::default()
         },
     );
     set.plans.insert(
@@ -217,6 +220,7 @@ fn missing_and_invalid_plans() {
             waypoints: gt.clone(),
             before_reflection: vec![],
             source: "llm".into(),
+            ..Plan::default()
         },
     );
     match score_plans(&frames, "run", &set, false) {

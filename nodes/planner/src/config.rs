@@ -198,6 +198,10 @@ pub struct LimitParams {
     pub max_speed: f64,
     /// [`MotionLimits::max_accel`].
     pub max_accel: f64,
+    /// [`MotionLimits::max_jerk`].
+    pub max_jerk: f64,
+    /// [`MotionLimits::emergency_decel`].
+    pub emergency_decel: f64,
     /// [`MotionLimits::max_lateral_jump`].
     pub max_lateral_jump: f64,
 }
@@ -266,6 +270,8 @@ impl Default for PlannerParams {
             limits: LimitParams {
                 max_speed: limits.max_speed,
                 max_accel: limits.max_accel,
+                max_jerk: limits.max_jerk,
+                emergency_decel: limits.emergency_decel,
                 max_lateral_jump: limits.max_lateral_jump,
             },
             embedded: EmbeddedNodeParams {
@@ -363,6 +369,8 @@ impl PlannerParams {
             limits: MotionLimits {
                 max_speed: self.limits.max_speed,
                 max_accel: self.limits.max_accel,
+                max_jerk: self.limits.max_jerk,
+                emergency_decel: self.limits.emergency_decel,
                 max_lateral_jump: self.limits.max_lateral_jump,
                 ..MotionLimits::default()
             },
@@ -413,7 +421,9 @@ impl agent_driver_params::NodeParams for PlannerParams {
             doc("memory.rerank", "ask memory_service to re-rank with its LLM"),
             doc("fallback.stop_decel", "deceleration of the last-resort comfortable stop, m/s^2").range_f64(0.5, 10.0),
             doc("limits.max_speed", "a motion plan faster than this is rejected, m/s").range_f64(1.0, 100.0),
-            doc("limits.max_accel", "a motion plan changing speed faster than this is rejected, m/s^2").range_f64(0.5, 50.0),
+            doc("limits.max_accel", "comfort band: a plan changing speed faster than this (braking or accelerating) is implausible, m/s^2").range_f64(0.5, 20.0),
+            doc("limits.max_jerk", "comfort band: a plan changing its acceleration faster than this is implausible, m/s^3").range_f64(0.5, 100.0),
+            doc("limits.emergency_decel", "the hardest braking, allowed to the emergency stop only (and the least a reply must meet to parse), m/s^2").range_f64(1.0, 20.0),
             doc("limits.max_lateral_jump", "a motion plan jumping sideways more than this in one step is rejected, m").range_f64(0.1, 20.0),
             doc("embedded.experience_weight", "weight of the retrieved path at score 1").range_f64(0.0, 1.0),
             doc("embedded.idm_headway", "IDM time headway behind a leader, s").range_f64(0.1, 5.0),

@@ -15,14 +15,22 @@ pub const DT: f64 = 0.5;
 /// Six waypoints in base_link.
 pub type Waypoints = [Vec2; WAYPOINTS];
 
-/// What a plausible plan may not exceed.
+/// What a plausible plan may not exceed. The defaults are physical: `max_accel` and
+/// `max_jerk` are the comfort band every normal plan keeps to; only the emergency stop
+/// may brake harder, up to `emergency_decel` ([`MotionLimits::emergency`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MotionLimits {
     /// Largest speed over any step, m/s.
     pub max_speed: f64,
-    /// Largest change of speed between steps (the first against the current speed), m/s^2.
+    /// Comfort band: largest change of speed between steps (the first against the current
+    /// speed), m/s^2, braking or accelerating.
     pub max_accel: f64,
+    /// Comfort band: largest change of that acceleration between steps (from the second
+    /// step on: the ego's acceleration now is not part of the check), m/s^3.
+    pub max_jerk: f64,
+    /// The hardest braking any plan may use, m/s^2 (the emergency stop's).
+    pub emergency_decel: f64,
     /// Largest sideways displacement within one step, relative to the step before, metres.
     pub max_lateral_jump: f64,
     /// Largest backwards motion along the current heading over the plan, metres.
@@ -33,9 +41,29 @@ impl Default for MotionLimits {
     fn default() -> Self {
         MotionLimits {
             max_speed: 40.0,
-            max_accel: 12.0,
+            max_accel: 4.0,
+            max_jerk: 10.0,
+            emergency_decel: 8.0,
             max_lateral_jump: 2.5,
             max_reverse: 1.0,
+        }
+    }
+}
+
+impl MotionLimits {
+    /// The limits of the emergency stop, and of what a plan must at least meet to be a
+    /// plan at all (the parser's): braking up to `emergency_decel`, no comfort bound on
+    /// jerk. Never looser than the comfort band.
+    ///
+    /// ```
+    /// let e = agent_driver_planner::motion::MotionLimits::default().emergency();
+    /// assert_eq!((e.max_accel, e.max_jerk), (8.0, f64::INFINITY));
+    /// ```
+    pub fn emergency(&self) -> MotionLimits {
+        MotionLimits {
+            max_accel: self.emergency_decel.max(self.max_accel),
+            max_jerk: f64::INFINITY,
+            ..self.clone()
         }
     }
 }
@@ -69,6 +97,18 @@ pub enum MotionError {
         step: usize,
         /// implied acceleration
         accel: f64,
+        /// limit
+        limit: f64,
+    },
+    /// Too sharp a change of acceleration.
+    #[error(
+        "step {step} changes acceleration by {jerk:.1} m/s^3, above the limit {limit:.1} m/s^3"
+    )]
+    Jerk {
+        /// waypoint index from 1
+        step: usize,
+        /// implied jerk
+        jerk: f64,
         /// limit
         limit: f64,
     },
@@ -110,6 +150,10 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
     }
     let mut prev = Vec2::default();
     let mut prev_step = Vec2::new(speed.max(0.0) * DT, 0.0);
+    // speed over the step before (the first against the current speed) and the signed
+    // acceleration of the step before (none before the first step)
+    let mut v_prev = speed.max(0.0);
+    let mut a_prev: Option<f64> = None;
     for (i, p) in w.iter().enumerate() {
         let step = Vec2::new(p.x - prev.x, p.y - prev.y);
         let v = step.x.hypot(step.y) / DT;
@@ -120,8 +164,8 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
                 limit: lim.max_speed,
             });
         }
-        let v_prev = prev_step.x.hypot(prev_step.y) / DT;
-        let a = (v - v_prev).abs() / DT;
+        let a_signed = (v - v_prev) / DT;
+        let a = a_signed.abs();
         if a > lim.max_accel {
             return Err(MotionError::Accel {
                 step: i + 1,
@@ -129,6 +173,18 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
                 limit: lim.max_accel,
             });
         }
+        if let Some(a0) = a_prev {
+            let jerk = (a_signed - a0).abs() / DT;
+            if jerk > lim.max_jerk {
+                return Err(MotionError::Jerk {
+                    step: i + 1,
+                    jerk,
+                    limit: lim.max_jerk,
+                });
+            }
+        }
+        a_prev = Some(a_signed);
+        v_prev = v;
         // sideways: the part of this step across the direction of the previous one
         let n = prev_step.x.hypot(prev_step.y);
         let jump = if n > 1e-3 {
@@ -167,7 +223,9 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
 
 /// Parses a motion-plan reply strictly: the `[...]` list it contains (a `Planned
 /// Trajectory:` line before it is fine), exactly six finite text-frame pairs, then the
-/// plausibility check. Returns base_link waypoints.
+/// physical part of the plausibility check ([`MotionLimits::emergency`]: a plan braking
+/// harder than the comfort band is still a plan, which the safety cascade judges).
+/// Returns base_link waypoints.
 ///
 /// ```
 /// use agent_driver_planner::motion::{parse_motion_plan, MotionLimits};
@@ -191,7 +249,7 @@ pub fn parse_motion_plan(
     for (i, (x, y)) in pairs.iter().enumerate() {
         w[i] = tf.from_text([*x, *y]);
     }
-    check_plausible(&w, speed, lim)?;
+    check_plausible(&w, speed, &lim.emergency())?;
     Ok(w)
 }
 

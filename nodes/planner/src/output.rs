@@ -163,6 +163,8 @@ pub fn plan_result(stamp: &Time, o: &FrameOutcome, tf: TextFrame) -> PlanResult 
         prompt_tokens: o.trace.llm.prompt_tokens,
         completion_tokens: o.trace.llm.completion_tokens,
         invalid_outputs: o.trace.llm.invalid,
+        safety_candidate: o.candidate.as_str().into(),
+        safety_outcome: o.safety.code(),
     }
 }
 

@@ -1,30 +1,100 @@
-//! The last rule of a frame: never publish a plan the planner has flagged while a clear
-//! one is at hand. After self-reflection, the candidates — the reflected plan, the plan
-//! before reflection, the embedded reasoner's plan (when the LLM planned) and a
-//! comfortable stop — are each checked with self-reflection's collision check and the
-//! plausibility check; the first clear one in that order is published, and when every
-//! one is flagged, the least bad ([`choose_safe_candidate`]).
+//! The safety cascade, the last rule of a frame: **a trajectory the planner knows
+//! collides or is implausible is never published while a clear one exists.**
+//!
+//! The candidates, in order: the reasoner's proposal; its reflected version
+//! (self-reflection's optimised plan); the same path with a braking speed profile (the
+//! least constant deceleration within the comfort band that clears it); the embedded
+//! reasoner's plan; a comfortable stop; an emergency stop at `emergency_decel`. Each is
+//! checked with self-reflection's collision check and the plausibility limits (the
+//! comfort band, [`MotionLimits`]; only the emergency stop is held to
+//! [`MotionLimits::emergency`]). The first clear one is published; when none is, the
+//! least bad ([`choose_safe_candidate`]: normally the emergency stop, whose first
+//! collision is latest). Candidates are made lazily: a clear proposal costs one check.
 
 use std::cmp::Reverse;
 use std::fmt;
 
-use agent_driver_tools::Frame;
+use agent_driver_tools::frame::{Frame, Vec2};
+use serde::Serialize;
 
 use crate::chain::Source;
-use crate::motion::{check_plausible, MotionError, MotionLimits, Waypoints, DT};
+use crate::motion::{check_plausible, comfortable_stop, MotionError, MotionLimits, Waypoints, DT};
 use crate::reflect::{colliding_steps, ReflectionParams};
 
-/// What a candidate plan is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// What a candidate plan is (`PlanResult.safety_candidate`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub enum CandidateKind {
+    /// The reasoner's motion plan as it came to self-reflection.
+    Proposal,
     /// Self-reflection's optimised plan.
     Reflected,
-    /// The motion plan as it came to self-reflection.
-    Planned,
-    /// The embedded reasoner's plan (a candidate of its own when the LLM planned).
+    /// The proposal's path with a braking speed profile.
+    Braking,
+    /// The embedded reasoner's plan (a candidate of its own when another reasoner planned).
     Embedded,
-    /// A comfortable stop along the current heading.
+    /// A comfortable stop along the current heading (`fallback.stop_decel`).
     ComfortableStop,
+    /// An emergency stop along the current heading at `limits.emergency_decel`.
+    EmergencyStop,
+}
+
+impl CandidateKind {
+    /// Every kind, in the cascade's order.
+    pub const ALL: [CandidateKind; 6] = [
+        CandidateKind::Proposal,
+        CandidateKind::Reflected,
+        CandidateKind::Braking,
+        CandidateKind::Embedded,
+        CandidateKind::ComfortableStop,
+        CandidateKind::EmergencyStop,
+    ];
+
+    /// As `PlanResult.safety_candidate` (the message's `CANDIDATE_*` constants).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CandidateKind::Proposal => "proposal",
+            CandidateKind::Reflected => "reflected",
+            CandidateKind::Braking => "braking",
+            CandidateKind::Embedded => "embedded",
+            CandidateKind::ComfortableStop => "comfortable_stop",
+            CandidateKind::EmergencyStop => "emergency_stop",
+        }
+    }
+}
+
+/// How the cascade ended (`PlanResult.safety_outcome`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum SafetyOutcome {
+    /// Self-reflection is switched off: nothing was checked (the proposal went out).
+    Unchecked,
+    /// The proposal was clear.
+    ProposalClear,
+    /// The proposal was flagged; the published candidate is the first clear one.
+    Replaced,
+    /// No candidate was clear: the least bad went out.
+    AllFlagged,
+}
+
+impl SafetyOutcome {
+    /// As `PlanResult.safety_outcome` (the message's `SAFETY_*` constants).
+    pub fn code(self) -> u8 {
+        match self {
+            SafetyOutcome::ProposalClear => 0,
+            SafetyOutcome::Replaced => 1,
+            SafetyOutcome::AllFlagged => 2,
+            SafetyOutcome::Unchecked => 3,
+        }
+    }
+
+    /// For logs and diagnostics, e.g. "replaced".
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SafetyOutcome::ProposalClear => "proposal_clear",
+            SafetyOutcome::Replaced => "replaced",
+            SafetyOutcome::AllFlagged => "all_flagged",
+            SafetyOutcome::Unchecked => "unchecked",
+        }
+    }
 }
 
 /// One plan the frame could publish, with its checks.
@@ -52,7 +122,8 @@ pub struct Checks<'a> {
     pub frame: &'a Frame,
     /// The ego's speed, m/s.
     pub speed: f64,
-    /// The plausibility limits.
+    /// The plausibility limits (the comfort band; the emergency stop's from
+    /// [`MotionLimits::emergency`]).
     pub limits: &'a MotionLimits,
     /// Self-reflection's parameters (its collision check).
     pub reflection: &'a ReflectionParams,
@@ -67,13 +138,18 @@ impl Checks<'_> {
         waypoints: Waypoints,
         source: Source,
     ) -> Candidate {
+        let limits = if kind == CandidateKind::EmergencyStop {
+            self.limits.emergency()
+        } else {
+            self.limits.clone()
+        };
         Candidate {
             kind,
             name,
             waypoints,
             source,
             colliding: colliding_steps(self.frame, &waypoints, self.reflection),
-            implausible: check_plausible(&waypoints, self.speed, self.limits).err(),
+            implausible: check_plausible(&waypoints, self.speed, &limits).err(),
         }
     }
 }
@@ -148,21 +224,72 @@ pub fn choose_safe_candidate(candidates: &[Candidate]) -> Option<Choice> {
         })
 }
 
-/// A plan self-reflection flagged, and what could replace it.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FlaggedPlan {
-    /// The plan as it came to self-reflection (flagged).
-    pub waypoints: Waypoints,
-    /// What it is: "LLM plan", "embedded plan" or "comfortable stop".
-    pub name: &'static str,
-    /// Its source.
-    pub source: Source,
-    /// Self-reflection's optimised plan, when it changed the waypoints.
-    pub reflected: Option<Waypoints>,
-    /// The embedded reasoner's plan, when another reasoner made `waypoints`.
-    pub embedded: Option<Waypoints>,
-    /// The comfortable stop.
-    pub stop: Waypoints,
+/// `path` (a polyline from the ego through the waypoints, straight on past its end)
+/// driven from `speed` with constant deceleration `decel` until standstill.
+///
+/// ```
+/// use agent_driver_planner::{motion::constant_velocity, safety::braking_profile};
+/// let w = braking_profile(&constant_velocity(8.0), 8.0, 4.0);
+/// // 8 m/s braking at 4 m/s^2 stops after 2 s and 8 m
+/// assert!((w[3].x - 8.0).abs() < 1e-9 && (w[5].x - 8.0).abs() < 1e-9);
+/// assert!((w[0].x - 3.5).abs() < 1e-9);
+/// ```
+pub fn braking_profile(path: &Waypoints, speed: f64, decel: f64) -> Waypoints {
+    let v = if speed.is_finite() {
+        speed.max(0.0)
+    } else {
+        0.0
+    };
+    let b = decel.max(1e-6);
+    let mut pts = vec![Vec2::default()];
+    for p in path.iter().filter(|p| p.is_finite()) {
+        if pts.last().is_some_and(|q: &Vec2| q.distance(*p) > 1e-6) {
+            pts.push(*p);
+        }
+    }
+    let at = |s: f64| -> Vec2 {
+        let mut left = s;
+        for seg in pts.windows(2) {
+            let d = seg[0].distance(seg[1]);
+            if left <= d {
+                let w = left / d;
+                return Vec2::new(
+                    seg[0].x + (seg[1].x - seg[0].x) * w,
+                    seg[0].y + (seg[1].y - seg[0].y) * w,
+                );
+            }
+            left -= d;
+        }
+        // past the end: straight on along the last segment (along x without one)
+        let (a, e) = match pts.len() {
+            0 | 1 => (Vec2::default(), Vec2::new(1.0, 0.0)),
+            n => (pts[n - 2], pts[n - 1]),
+        };
+        let d = a.distance(e).max(1e-12);
+        let end = *pts.last().unwrap_or(&Vec2::default());
+        Vec2::new(
+            end.x + (e.x - a.x) / d * left,
+            end.y + (e.y - a.y) / d * left,
+        )
+    };
+    let t_stop = v / b;
+    std::array::from_fn(|i| {
+        let t = (DT * (i + 1) as f64).min(t_stop);
+        at(v * t - 0.5 * b * t * t)
+    })
+}
+
+/// The decelerations the braking candidate tries, least first, up to just within the
+/// comfort band (the check measures speed along chords, which on a curved path reads a
+/// little above the profile's own deceleration).
+pub fn braking_steps(limit: f64) -> Vec<f64> {
+    let top = limit * 0.98;
+    let mut out: Vec<f64> = (1..)
+        .map(|k| k as f64 * 0.5)
+        .take_while(|b| *b < top)
+        .collect();
+    out.push(top);
+    out
 }
 
 /// What self-reflection's own result was.
@@ -198,7 +325,7 @@ impl fmt::Display for ReflectionVerdict {
     }
 }
 
-/// Why a candidate other than the reflected plan went out.
+/// Why a candidate other than the proposal or its reflected version went out.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SafetyFallback {
     /// Self-reflection's own result.
@@ -239,68 +366,148 @@ impl fmt::Display for SafetyFallback {
     }
 }
 
-/// What to publish for a flagged plan, and why.
+/// What the cascade published, and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SafePlan {
     /// The candidate to publish.
     pub published: Candidate,
-    /// For `PlanResult.reason`; `None` when the reflected plan is clear (the normal case).
+    /// How the cascade ended.
+    pub outcome: SafetyOutcome,
+    /// For `PlanResult.reason`; `None` when the proposal or its reflected version went out
+    /// clear (the normal cases).
     pub reason: Option<SafetyFallback>,
     /// For the trace: which candidate was published and why, and every candidate's checks.
     pub note: String,
-    /// Every candidate, in the order of preference, with its checks.
+    /// The candidates checked, in the order of preference.
     pub candidates: Vec<Candidate>,
 }
 
 /// "the embedded plan", "a comfortable stop".
 fn with_article(c: &Candidate) -> String {
     match c.kind {
-        CandidateKind::ComfortableStop => format!("a {}", c.name),
+        CandidateKind::ComfortableStop | CandidateKind::EmergencyStop => format!("a {}", c.name),
         _ => format!("the {}", c.name),
     }
 }
 
-/// Checks the candidates for a flagged plan (the reflected plan, the plan itself, the
-/// embedded plan, the comfortable stop; each once) and picks the one to publish with
-/// [`choose_safe_candidate`].
-pub fn publish_safe_plan(f: &FlaggedPlan, checks: &Checks<'_>) -> SafePlan {
-    let reflected_source = if f.source == Source::Fallback {
+/// The proposal, and what may replace it (each made only when the cascade gets there).
+pub struct CascadeInputs<'a> {
+    /// The proposal as it came to self-reflection.
+    pub proposal: Waypoints,
+    /// What it is: "LLM plan", "embedded plan" or "comfortable stop".
+    pub name: &'static str,
+    /// Its source.
+    pub source: Source,
+    /// Self-reflection on the proposal: its optimised plan when it changed the waypoints.
+    /// Called once, only when the proposal collides.
+    pub reflect: &'a mut dyn FnMut() -> Option<Waypoints>,
+    /// The embedded reasoner's plan, when another reasoner made the proposal.
+    pub embedded: &'a mut dyn FnMut() -> Option<Waypoints>,
+    /// Deceleration of the comfortable stop, m/s^2.
+    pub stop_decel: f64,
+}
+
+/// Runs the cascade: the first clear candidate in order, else the least bad.
+pub fn publish_safe_plan(inputs: CascadeInputs<'_>, checks: &Checks<'_>) -> SafePlan {
+    let mut candidates: Vec<Candidate> = Vec::new();
+    // adds a candidate (unless its waypoints are already one); true when it is clear
+    let offer = |candidates: &mut Vec<Candidate>, kind, name, w: Waypoints, source| {
+        if let Some(c) = candidates.iter().find(|c| c.waypoints == w) {
+            return c.is_clear();
+        }
+        let c = checks.assess(kind, name, w, source);
+        let clear = c.is_clear();
+        candidates.push(c);
+        clear
+    };
+    let proposal_source = inputs.source;
+    if offer(
+        &mut candidates,
+        CandidateKind::Proposal,
+        inputs.name,
+        inputs.proposal,
+        proposal_source,
+    ) {
+        let published = candidates[0].clone();
+        return SafePlan {
+            note: format!("the {} is clear", published.name),
+            published,
+            outcome: SafetyOutcome::ProposalClear,
+            reason: None,
+            candidates,
+        };
+    }
+    let fallback = Source::Fallback;
+    let reflected_source = if proposal_source == Source::Fallback {
         Source::Fallback
     } else {
         Source::Reflected
     };
-    let proposals = [
-        f.reflected.map(|w| {
-            (
-                CandidateKind::Reflected,
-                "reflected plan",
-                w,
-                reflected_source,
-            )
-        }),
-        Some((CandidateKind::Planned, f.name, f.waypoints, f.source)),
-        f.embedded.map(|w| {
-            (
+    'cascade: {
+        if !candidates[0].colliding.is_empty() {
+            if let Some(w) = (inputs.reflect)() {
+                if offer(
+                    &mut candidates,
+                    CandidateKind::Reflected,
+                    "reflected plan",
+                    w,
+                    reflected_source,
+                ) {
+                    break 'cascade;
+                }
+            }
+        }
+        // the least deceleration within the comfort band that clears the proposal's path
+        let mut braking = None;
+        for b in braking_steps(checks.limits.max_accel) {
+            let w = braking_profile(&inputs.proposal, checks.speed, b);
+            let c = checks.assess(CandidateKind::Braking, "braking profile", w, fallback);
+            let clear = c.is_clear();
+            braking = Some(c);
+            if clear {
+                break;
+            }
+        }
+        if let Some(c) = braking {
+            if candidates.iter().all(|k| k.waypoints != c.waypoints) {
+                let clear = c.is_clear();
+                candidates.push(c);
+                if clear {
+                    break 'cascade;
+                }
+            }
+        }
+        if let Some(w) = (inputs.embedded)() {
+            if offer(
+                &mut candidates,
                 CandidateKind::Embedded,
                 "embedded plan",
                 w,
-                Source::Fallback,
-            )
-        }),
-        Some((
+                fallback,
+            ) {
+                break 'cascade;
+            }
+        }
+        let stop = comfortable_stop(checks.speed, inputs.stop_decel);
+        if offer(
+            &mut candidates,
             CandidateKind::ComfortableStop,
             "comfortable stop",
-            f.stop,
-            Source::Fallback,
-        )),
-    ];
-    let mut candidates: Vec<Candidate> = Vec::new();
-    for (kind, name, w, source) in proposals.into_iter().flatten() {
-        if candidates.iter().all(|c| c.waypoints != w) {
-            candidates.push(checks.assess(kind, name, w, source));
+            stop,
+            fallback,
+        ) {
+            break 'cascade;
         }
+        let emergency = comfortable_stop(checks.speed, checks.limits.emergency_decel);
+        offer(
+            &mut candidates,
+            CandidateKind::EmergencyStop,
+            "emergency stop",
+            emergency,
+            fallback,
+        );
     }
-    // the plan itself is always a candidate, so there is a choice
+    // the proposal is always a candidate, so there is a choice
     let choice = choose_safe_candidate(&candidates).unwrap_or(Choice {
         index: 0,
         all_flagged: true,
@@ -319,20 +526,26 @@ pub fn publish_safe_plan(f: &FlaggedPlan, checks: &Checks<'_>) -> SafePlan {
         },
         None => ReflectionVerdict::NotCleared(candidates[0].clone()),
     };
-    let reason = if choice.all_flagged {
-        Some(SafetyFallback {
-            why: why.clone(),
-            published: published.clone(),
-            all_flagged: Some(candidates.clone()),
-        })
+    let (outcome, reason) = if choice.all_flagged {
+        (
+            SafetyOutcome::AllFlagged,
+            Some(SafetyFallback {
+                why: why.clone(),
+                published: published.clone(),
+                all_flagged: Some(candidates.clone()),
+            }),
+        )
     } else if published.kind == CandidateKind::Reflected {
-        None
+        (SafetyOutcome::Replaced, None)
     } else {
-        Some(SafetyFallback {
-            why: why.clone(),
-            published: published.clone(),
-            all_flagged: None,
-        })
+        (
+            SafetyOutcome::Replaced,
+            Some(SafetyFallback {
+                why: why.clone(),
+                published: published.clone(),
+                all_flagged: None,
+            }),
+        )
     };
     let note = format!(
         "published {} ({}): {}\ncandidates in order: {}",
@@ -346,6 +559,7 @@ pub fn publish_safe_plan(f: &FlaggedPlan, checks: &Checks<'_>) -> SafePlan {
     );
     SafePlan {
         published,
+        outcome,
         reason,
         note,
         candidates,
@@ -373,7 +587,7 @@ mod tests {
     fn the_first_clear_candidate_wins_in_order() {
         let c = [
             flagged(CandidateKind::Reflected, vec![], true),
-            flagged(CandidateKind::Planned, vec![3], false),
+            flagged(CandidateKind::Proposal, vec![3], false),
             flagged(CandidateKind::Embedded, vec![], false),
             flagged(CandidateKind::ComfortableStop, vec![], false),
         ];
@@ -393,7 +607,7 @@ mod tests {
         // plausible before implausible, even when the implausible one is clear of objects
         let c = [
             flagged(CandidateKind::Reflected, vec![], true),
-            flagged(CandidateKind::Planned, vec![0, 1, 2], false),
+            flagged(CandidateKind::Proposal, vec![0, 1, 2], false),
         ];
         assert_eq!(
             choose_safe_candidate(&c),
@@ -405,13 +619,13 @@ mod tests {
         // then the latest first collision, then the fewest colliding waypoints
         let c = [
             flagged(CandidateKind::Reflected, vec![1, 2], false),
-            flagged(CandidateKind::Planned, vec![4, 5], false),
+            flagged(CandidateKind::Proposal, vec![4, 5], false),
             flagged(CandidateKind::ComfortableStop, vec![4], false),
         ];
         assert_eq!(choose_safe_candidate(&c).unwrap().index, 2);
         // a tie keeps the order of preference
         let c = [
-            flagged(CandidateKind::Planned, vec![5], false),
+            flagged(CandidateKind::Proposal, vec![5], false),
             flagged(CandidateKind::ComfortableStop, vec![5], false),
         ];
         assert_eq!(
@@ -445,16 +659,27 @@ mod tests {
             limits: &lim,
             reflection: &rp,
         };
-        let a = |w: Waypoints| checks.assess(CandidateKind::Planned, "plan", w, Source::Embedded);
+        let a = |w: Waypoints| checks.assess(CandidateKind::Proposal, "plan", w, Source::Embedded);
         // 8 m/s straight through the car 12 m ahead: flagged from 1.0 s until past it
         let into = a(constant_velocity(8.0));
         assert!(!into.is_clear());
         assert_eq!(into.colliding, vec![1, 2, 3], "{}", into.verdict());
         assert_eq!(into.verdict(), "collides at 1.0, 1.5, 2.0 s");
-        // a stop at 6 m/s^2 ends 5.3 m on, the ego's front short of the car's rear (9.75 m)
-        let stop = a(comfortable_stop(8.0, 6.0));
+        // a stop at 6 m/s^2 ends 5.3 m on, the ego's front short of the car's rear (9.75 m):
+        // clear for the emergency stop, beyond the comfort band for any other candidate
+        let hard = comfortable_stop(8.0, 6.0);
+        let stop = checks.assess(CandidateKind::EmergencyStop, "stop", hard, Source::Fallback);
         assert!(stop.is_clear(), "{}", stop.verdict());
         assert_eq!(stop.verdict(), "clear");
+        let comfort = a(hard);
+        assert!(
+            matches!(
+                comfort.implausible,
+                Some(MotionError::Accel { step: 2, .. })
+            ),
+            "{}",
+            comfort.verdict()
+        );
         // a jump sideways is implausible whatever it hits
         let mut jump = comfortable_stop(8.0, 6.0);
         jump[3].y = 4.0;

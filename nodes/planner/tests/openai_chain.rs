@@ -15,8 +15,10 @@ use agent_driver_planner::ego::EgoState;
 use agent_driver_planner::motion::{check_plausible, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output::plan_result;
-use agent_driver_planner::reflect::{colliding_steps, reflect};
-use agent_driver_planner::safety::{CandidateKind, ReflectionVerdict, SafetyFallback};
+use agent_driver_planner::reflect::{colliding_steps, reflect, ReflectionCost};
+use agent_driver_planner::safety::{
+    braking_profile, braking_steps, CandidateKind, ReflectionVerdict, SafetyFallback, SafetyOutcome,
+};
 use agent_driver_planner::DrivingPlan;
 use agent_driver_scripted_llm::{
     Match, RecordedRequest, Reply, ReplyBody, Rule, Script, ScriptedServer,
@@ -500,9 +502,10 @@ fn parked_car_ahead() -> Frame {
     f
 }
 
-/// The published plan is what the planner's own checks call clear, and it is the
-/// embedded reasoner's plan for the same frame.
-async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig) {
+/// The published plan is what the planner's own checks call clear, it is the safety
+/// cascade's `kind` candidate (the braking profile of the LLM's path, or the embedded
+/// reasoner's plan for the same frame), and the PlanResult says so.
+async fn assert_replaced_by(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig, kind: CandidateKind) {
     assert_eq!(out.source, Source::Fallback, "{}", out.reason());
     assert!(
         out.collided_before && !out.collided_after,
@@ -516,27 +519,46 @@ async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &Cha
     );
     assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
     // what the LLM proposed is what reflection flagged
-    assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
     assert!(!colliding_steps(f, &out.before_reflection, &cfg.reflection).is_empty());
-    let embedded = run_on(f, &EmbeddedReasoner, cfg).await;
-    assert_eq!(out.waypoints, embedded.before_reflection);
+    assert_eq!((out.candidate, out.safety), (kind, SafetyOutcome::Replaced));
+    let (name, text) = match kind {
+        CandidateKind::Embedded => {
+            let embedded = run_on(f, &EmbeddedReasoner, cfg).await;
+            assert_eq!(out.waypoints, embedded.before_reflection);
+            ("embedded plan", "the embedded plan")
+        }
+        CandidateKind::Braking => {
+            // the LLM's path, braked: some deceleration of the cascade's steps
+            assert!(
+                braking_steps(cfg.limits.max_accel)
+                    .into_iter()
+                    .any(|b| braking_profile(&out.before_reflection, 10.0, b) == out.waypoints),
+                "{:?}",
+                out.waypoints
+            );
+            ("braking profile", "the braking profile")
+        }
+        other => panic!("not asserted here: {other:?}"),
+    };
     assert!(
         degraded(out, |d| matches!(
             d,
             Degradation::Safety(SafetyFallback { published, all_flagged: None, .. })
-                if published.kind == CandidateKind::Embedded
+                if published.kind == kind
         )),
         "{}",
         out.reason()
     );
     assert!(
-        out.reason().ends_with("; published the embedded plan"),
+        out.reason().ends_with(&format!("; published {text}")),
         "{}",
         out.reason()
     );
     // and the PlanResult says so
     let msg = plan_result(&Time::default(), out, TextFrame::Paper);
     assert_eq!(msg.source, "fallback");
+    assert_eq!(msg.safety_candidate, kind.as_str());
+    assert_eq!(msg.safety_outcome, 1);
     assert!(msg.collision_before_reflection && !msg.collision_after_reflection);
     assert_eq!(msg.reason, out.reason());
     assert!(msg
@@ -544,19 +566,18 @@ async fn assert_embedded_plan_published(f: &Frame, out: &FrameOutcome, cfg: &Cha
         .iter()
         .zip(&out.waypoints)
         .all(|(m, w)| m.x == w.x && m.y == w.y));
-    assert!((msg.waypoints_before_reflection[5].x - 30.0).abs() < 1e-9);
     let note = out
         .steps()
         .iter()
         .find(|s| {
-            s.stage == Stage::Fallback && s.text.starts_with("published the embedded plan (clear)")
+            s.stage == Stage::Fallback && s.text.starts_with(&format!("published {text} (clear)"))
         })
-        .expect("a note naming the published candidate");
+        .unwrap_or_else(|| panic!("a note naming the {name}"));
     assert!(note.text.contains("LLM plan: collides at"), "{}", note.text);
 }
 
 #[tokio::test]
-async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_the_embedded_plan() {
+async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_its_path_braked() {
     let server = ScriptedServer::start(good_script()).await.unwrap();
     let f = parked_car_ahead();
     let mut cfg = config();
@@ -586,16 +607,18 @@ async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_the_em
         "{}",
         out.reason()
     );
-    assert_embedded_plan_published(&f, &out, &cfg).await;
+    assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
+    assert_replaced_by(&f, &out, &cfg, CandidateKind::Braking).await;
     server.shutdown().await;
 }
 
 #[tokio::test]
-async fn an_implausible_reflection_of_an_llm_plan_gives_the_embedded_plan() {
+async fn an_implausible_reflection_of_an_llm_plan_gives_its_path_braked() {
     let server = ScriptedServer::start(good_script()).await.unwrap();
     let f = parked_car_ahead();
     let mut cfg = config();
-    // straight plans stay plausible; the optimisation's sideways move does not
+    // straight plans stay plausible; the reference optimiser's sideways move does not
+    cfg.reflection.cost = ReflectionCost::Reference;
     cfg.limits = MotionLimits {
         max_lateral_jump: 0.05,
         ..MotionLimits::default()
@@ -609,16 +632,68 @@ async fn an_implausible_reflection_of_an_llm_plan_gives_the_embedded_plan() {
         _ => None,
     });
     let rejected = rejected.unwrap_or_else(|| panic!("{}", out.reason()));
-    assert!(
-        rejected.starts_with("step ") && rejected.contains("sideways"),
-        "{rejected}"
-    );
+    // the reference optimiser's plan breaks a limit (sideways, or the comfort band)
+    assert!(rejected.starts_with("step "), "{rejected}");
     assert!(
         out.reason()
             .starts_with("reflection result rejected (step "),
         "{}",
         out.reason()
     );
-    assert_embedded_plan_published(&f, &out, &cfg).await;
+    assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
+    assert_replaced_by(&f, &out, &cfg, CandidateKind::Braking).await;
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn an_llm_plan_veering_into_a_parked_car_gives_the_embedded_plan() {
+    // the LLM veers left towards a car parked beside the lane, 9 m ahead; braking along
+    // that path still reaches the car, the embedded reasoner keeps its lane
+    let mut f = frame();
+    if let Some(objects) = f.objects.as_mut() {
+        objects[0].position = Vec2::new(9.0, 3.0);
+    }
+    let veer =
+        "[(-0.50,5.00),(-1.50,10.00),(-2.50,15.00),(-3.00,20.00),(-3.00,25.00),(-3.00,30.00)]";
+    let script = vllm(vec![
+        Rule::new(
+            "tools",
+            Reply::tool_call(Some("c1"), "get_leading_object_detection", json!({})),
+        )
+        .when(stage(TOOL_STAGE)),
+        Rule::new("reasoning", Reply::text(GOOD_REASONING)).when(stage(REASONING_STAGE)),
+        Rule::new("motion", Reply::text(veer)).when(stage(MOTION_STAGE)),
+    ]);
+    let server = ScriptedServer::start(script).await.unwrap();
+    let mut cfg = config();
+    // no repulsion: self-reflection cannot move the plan off the car
+    cfg.reflection.alpha = 0.0;
+    let out = run_on(&f, &reasoner(&server, ToolProtocol::AllAtOnce), &cfg).await;
+    assert!(
+        (out.before_reflection[5].y - 3.0).abs() < 1e-9,
+        "{}",
+        out.reason()
+    );
+    let braked = out
+        .trace
+        .degradations
+        .iter()
+        .find_map(|d| match d {
+            Degradation::Safety(SafetyFallback { .. }) => Some(out.reason()),
+            _ => None,
+        })
+        .expect("the cascade replaced the LLM plan");
+    assert!(braked.contains("; published the embedded plan"), "{braked}");
+    let note = out
+        .steps()
+        .iter()
+        .find(|s| s.stage == Stage::Fallback && s.text.starts_with("published"))
+        .expect("fallback note");
+    assert!(
+        note.text.contains("braking profile: ") && note.text.contains("collides at 1.0, 1.5"),
+        "{}",
+        note.text
+    );
+    assert_replaced_by(&f, &out, &cfg, CandidateKind::Embedded).await;
     server.shutdown().await;
 }

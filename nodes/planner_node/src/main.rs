@@ -22,7 +22,8 @@ use agent_driver_interfaces::nav_msgs::msg::{Odometry, Path};
 use agent_driver_llm_params as llm_params;
 use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{
-    plan_frame, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, Reasoner, Services, Stage,
+    plan_frame, CandidateKind, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs, Reasoner,
+    SafetyOutcome, Services, Stage,
 };
 use agent_driver_planner::config::PlannerParams;
 use agent_driver_planner::ego::{EgoTracker, OdomSample};
@@ -98,6 +99,17 @@ async fn main() -> anyhow::Result<()> {
     let llm_invalid = diagnostics.counter("llm_invalid_outputs");
     let dropped = diagnostics.counter("dropped_queue_full");
     let skipped = diagnostics.counter("skipped_busy");
+    // the safety cascade: which candidate went out, and how often none was clear
+    let safety_published: Vec<(CandidateKind, Counter)> = CandidateKind::ALL
+        .iter()
+        .map(|k| {
+            (
+                *k,
+                diagnostics.counter(&format!("safety_published_{}", k.as_str())),
+            )
+        })
+        .collect();
+    let safety_all_flagged = diagnostics.counter("safety_all_flagged");
     let queue = Arc::new(KeyframeQueue::new(
         QueuePolicy::parse(&params.queue.policy).unwrap_or(QueuePolicy::Queue),
         params.queue.size,
@@ -310,6 +322,14 @@ async fn main() -> anyhow::Result<()> {
         llm_invalid.add(u64::from(out.trace.llm.invalid));
         if out.source == agent_driver_planner::Source::Fallback {
             fallbacks.inc();
+        }
+        if out.safety != SafetyOutcome::Unchecked {
+            if let Some((_, c)) = safety_published.iter().find(|(k, _)| *k == out.candidate) {
+                c.inc();
+            }
+        }
+        if out.safety == SafetyOutcome::AllFlagged {
+            safety_all_flagged.inc();
         }
         if !out.trace.degradations.is_empty() {
             degraded.inc();

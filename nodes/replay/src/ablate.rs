@@ -274,6 +274,7 @@ pub fn plan_set(frames: &[ScenarioKeyframe], outcomes: &[FrameOutcome]) -> PlanS
             waypoints: pts(&o.waypoints[..]),
             before_reflection: pts(&o.before_reflection[..]),
             source: o.source.as_str().into(),
+            safety_candidate: o.candidate.as_str().into(),
         };
         if set.plans.insert(f.stamp_ns, plan).is_some() {
             set.duplicates += 1;

@@ -91,6 +91,7 @@ fn ablation_on_the_val_bag() {
                 waypoints: out.waypoints.iter().map(|p| [p.x, p.y]).collect(),
                 before_reflection: vec![],
                 source: out.source.as_str().into(),
+                safety_candidate: out.candidate.as_str().into(),
             },
         );
     }

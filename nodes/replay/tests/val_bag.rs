@@ -133,6 +133,7 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
                 waypoints: out.waypoints.iter().map(|p| [p.x, p.y]).collect(),
                 before_reflection: out.before_reflection.iter().map(|p| [p.x, p.y]).collect(),
                 source: out.source.as_str().into(),
+                safety_candidate: out.candidate.as_str().into(),
             },
         );
     }

@@ -34,6 +34,7 @@ pub use crate::embedded::EmbeddedReasoner;
 use crate::embedded::NotableObject;
 use crate::motion::Waypoints;
 use crate::plan::DrivingPlan;
+pub use crate::safety::{CandidateKind, SafetyOutcome};
 
 /// The services a chain uses, each with an optional in-process fallback.
 #[derive(Clone, Copy)]
@@ -101,6 +102,10 @@ pub struct FrameOutcome {
     pub collided_before: bool,
     /// The published plan still collides (as far as the check knows).
     pub collided_after: bool,
+    /// The safety cascade's candidate that went out.
+    pub candidate: CandidateKind,
+    /// How the safety cascade ended.
+    pub safety: SafetyOutcome,
     /// The trace, the degradations, the latencies and the LLM's use.
     pub trace: Trace,
     /// Notable objects of the chain of thought.
@@ -184,6 +189,8 @@ pub async fn plan_frame(
         source: out.proposal.source,
         collided_before: out.collided_before,
         collided_after: out.collided_after,
+        candidate: out.candidate,
+        safety: out.outcome,
         trace,
         notable,
         tool_calls,

@@ -1,6 +1,6 @@
-//! Stage 7, self-reflection: the collision check and, when it flags, the optimisation;
-//! then the safety rule (`safety.rs`): a flagged plan is replaced by the first clear
-//! candidate, or the least bad.
+//! Stage 7, self-reflection and the safety cascade (`safety.rs`): the proposal is
+//! checked; when it collides, self-reflection optimises it; a flagged proposal is
+//! replaced by the first clear candidate, or the least bad.
 
 use std::time::Instant;
 
@@ -14,10 +14,10 @@ use super::trace::{Stage, Trace, TraceStep};
 use super::{FrameInputs, Source};
 use crate::config::ChainConfig;
 use crate::embedded::motion_plan;
-use crate::motion::{comfortable_stop, waypoints_text, Waypoints};
+use crate::motion::{waypoints_text, Waypoints};
 use crate::plan::DrivingPlan;
-use crate::reflect::reflect;
-use crate::safety::{publish_safe_plan, CandidateKind, Checks, FlaggedPlan};
+use crate::reflect::reflect_from;
+use crate::safety::{publish_safe_plan, CandidateKind, CascadeInputs, Checks, SafetyOutcome};
 
 /// What goes out after self-reflection.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -28,6 +28,10 @@ pub struct Reflected {
     pub collided_before: bool,
     /// The published plan still collides (as far as the check knows).
     pub collided_after: bool,
+    /// The safety cascade's candidate that went out.
+    pub candidate: CandidateKind,
+    /// How the cascade ended.
+    pub outcome: SafetyOutcome,
 }
 
 /// The embedded reasoner's own plan for a frame the LLM planned: its tool selection on
@@ -68,61 +72,105 @@ fn reflect_and_choose(
     trace: &mut Trace,
 ) -> Reflected {
     let tf = cfg.text_frame;
-    let unflagged = Reflected {
-        proposal: motion,
-        collided_before: false,
-        collided_after: false,
-    };
     if !cfg.switches.reflection {
         trace.note(Stage::Reflection, "self-reflection switched off");
-        return unflagged;
-    }
-    let r = reflect(inputs.frame, &motion.waypoints, &cfg.reflection);
-    let mut detail = r.detail.clone();
-    let reflected = (r.optimised && r.waypoints != motion.waypoints).then_some(r.waypoints);
-    if let Some(w) = reflected {
-        detail.push_str(&format!(
-            "\nReflected Trajectory:\n{}",
-            waypoints_text(&w, tf)
-        ));
-    }
-    trace.push(TraceStep::note(Stage::Reflection, detail).ok(!r.collided_after));
-    if !r.collided_before {
-        return unflagged;
+        return Reflected {
+            proposal: motion,
+            collided_before: false,
+            collided_after: false,
+            candidate: CandidateKind::Proposal,
+            outcome: SafetyOutcome::Unchecked,
+        };
     }
     let ego = inputs.ego;
-    let flagged = FlaggedPlan {
-        waypoints: motion.waypoints,
-        name: if motion.source == Source::Llm {
-            "LLM plan"
-        } else if motion.waypoints == draft.planned {
-            "embedded plan"
-        } else {
-            "comfortable stop"
-        },
-        source: motion.source,
-        reflected,
-        // another reasoner planned: the embedded reasoner's own plan is a candidate
-        embedded: (motion.source == Source::Llm)
-            .then(|| own_embedded_plan(inputs, &draft.base, cfg)),
-        stop: comfortable_stop(ego.speed(), cfg.stop_decel),
-    };
     let checks = Checks {
         frame: inputs.frame,
         speed: ego.speed(),
         limits: &cfg.limits,
         reflection: &cfg.reflection,
     };
-    let safe = publish_safe_plan(&flagged, &checks);
+    let name = if motion.source == Source::Llm {
+        "LLM plan"
+    } else if motion.waypoints == draft.planned {
+        "embedded plan"
+    } else {
+        "comfortable stop"
+    };
+    // self-reflection, run by the cascade when the proposal collides; its detail goes
+    // into the trace
+    let mut reflection_note: Option<(String, bool)> = None;
+    let mut reflect_once = || {
+        let r = reflect_from(
+            inputs.frame,
+            &motion.waypoints,
+            ego.speed(),
+            &cfg.reflection,
+        );
+        let mut detail = r.detail.clone();
+        let changed = (r.optimised && r.waypoints != motion.waypoints).then_some(r.waypoints);
+        if let Some(w) = changed {
+            detail.push_str(&format!(
+                "\nReflected Trajectory:\n{}",
+                waypoints_text(&w, tf)
+            ));
+        }
+        reflection_note = Some((detail, !r.collided_after));
+        changed
+    };
+    // another reasoner planned: the embedded reasoner's own plan is a candidate
+    let mut embedded =
+        || (motion.source == Source::Llm).then(|| own_embedded_plan(inputs, &draft.base, cfg));
+    let safe = publish_safe_plan(
+        CascadeInputs {
+            proposal: motion.waypoints,
+            name,
+            source: motion.source,
+            reflect: &mut reflect_once,
+            embedded: &mut embedded,
+            stop_decel: cfg.stop_decel,
+        },
+        &checks,
+    );
     let published = &safe.published;
+    let collided_before = !safe.candidates[0].colliding.is_empty();
+    let collided_after = !published.colliding.is_empty();
+    match reflection_note {
+        Some((detail, ok)) => trace.push(TraceStep::note(Stage::Reflection, detail).ok(ok)),
+        None => trace.push(
+            TraceStep::note(
+                Stage::Reflection,
+                format!(
+                    "the {} ({}): {}",
+                    safe.candidates[0].name,
+                    safe.candidates[0].verdict(),
+                    if collided_before {
+                        "self-reflection could not run"
+                    } else if safe.outcome == SafetyOutcome::ProposalClear {
+                        "plan kept"
+                    } else {
+                        "nothing to optimise away from; the safety cascade retimes it"
+                    }
+                ),
+            )
+            .ok(safe.outcome == SafetyOutcome::ProposalClear),
+        ),
+    }
+    if safe.outcome == SafetyOutcome::ProposalClear {
+        return Reflected {
+            proposal: motion,
+            collided_before: false,
+            collided_after: false,
+            candidate: CandidateKind::Proposal,
+            outcome: safe.outcome,
+        };
+    }
     let plan = match published.kind {
-        CandidateKind::Embedded | CandidateKind::ComfortableStop => cfg
+        CandidateKind::Proposal | CandidateKind::Reflected => motion.plan,
+        _ => cfg
             .switches
             .task_plan
             .then(|| DrivingPlan::label_future(ego.last_step(), &published.waypoints)),
-        _ => motion.plan,
     };
-    let collided_after = !published.colliding.is_empty();
     let stage = if published.kind == CandidateKind::Reflected {
         Stage::Reflection
     } else {
@@ -139,7 +187,7 @@ fn reflect_and_choose(
         )
         .ok(!collided_after),
     );
-    if let Some(why) = safe.reason {
+    if let Some(why) = safe.reason.clone() {
         trace.degrade(Degradation::Safety(why));
     }
     Reflected {
@@ -148,7 +196,9 @@ fn reflect_and_choose(
             source: published.source,
             plan,
         },
-        collided_before: true,
+        collided_before,
         collided_after,
+        candidate: published.kind,
+        outcome: safe.outcome,
     }
 }

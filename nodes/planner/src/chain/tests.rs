@@ -9,7 +9,9 @@ use crate::access::{AccessError, BoxFuture, BuiltinRules, LocalTools, ToolReply}
 use crate::embedded::EmbeddedParams;
 use crate::motion::{check_plausible, comfortable_stop};
 use crate::reflect::reflect;
-use crate::safety::{CandidateKind, ReflectionVerdict, SafetyFallback};
+use crate::safety::{
+    braking_profile, braking_steps, CandidateKind, ReflectionVerdict, SafetyFallback, SafetyOutcome,
+};
 
 fn ego(v: f64) -> EgoState {
     EgoState::straight_ahead(v)
@@ -202,14 +204,22 @@ async fn an_implausible_plan_becomes_a_comfortable_stop() {
     cfg.limits.max_speed = 5.0; // the ego's 10 m/s is now implausible
     let out = run_local(&frame, &cfg, 10.0).await;
     assert_eq!(out.source, Source::Fallback);
+    // nothing at 10 m/s is plausible under a 5 m/s limit: the cascade says so
     assert!(
         matches!(
             &out.trace.degradations[..],
-            [Degradation::EmbeddedPlanImplausible(_)]
+            [
+                Degradation::EmbeddedPlanImplausible(_),
+                Degradation::Safety(SafetyFallback {
+                    all_flagged: Some(_),
+                    ..
+                })
+            ]
         ),
         "{}",
         out.reason()
     );
+    assert_eq!(out.safety, SafetyOutcome::AllFlagged);
     assert!(
         out.reason().contains("comfortable stop"),
         "{}",
@@ -224,12 +234,14 @@ fn published_collides(out: &FrameOutcome, frame: &Frame, cfg: &ChainConfig) -> b
 }
 
 #[tokio::test]
-async fn a_flagged_plan_with_an_implausible_reflection_becomes_a_clear_stop() {
+async fn a_flagged_plan_with_an_implausible_reflection_is_braked_along_its_path() {
     // no chain of thought: constant velocity, 10 m/s into a car stopped 30 m ahead
     let frame = frame_with_stopped_car(30.0);
     let mut cfg = ChainConfig::default();
     cfg.switches.chain_of_thought = false;
-    // any sideways move of the optimisation is now implausible
+    // the reference's optimiser moves waypoints sideways, and any sideways move is now
+    // implausible
+    cfg.reflection.cost = crate::reflect::ReflectionCost::Reference;
     cfg.limits.max_lateral_jump = 0.05;
     let out = run_local(&frame, &cfg, 10.0).await;
     assert!(out.collided_before);
@@ -241,18 +253,31 @@ async fn a_flagged_plan_with_an_implausible_reflection_becomes_a_clear_stop() {
             all_flagged: None,
         })] => {
             assert!(e.to_string().starts_with("step"), "{e}");
-            assert_eq!(published.kind, CandidateKind::ComfortableStop);
+            assert_eq!(published.kind, CandidateKind::Braking);
         }
         other => panic!("{other:?}"),
     }
     assert!(
         out.reason().starts_with("reflection result rejected (step")
-            && out.reason().ends_with("; published a comfortable stop"),
+            && out.reason().ends_with("; published the braking profile"),
         "{}",
         out.reason()
     );
     assert_eq!(out.source, Source::Fallback);
-    assert_eq!(out.waypoints, comfortable_stop(10.0, cfg.stop_decel));
+    assert_eq!(
+        (out.candidate, out.safety),
+        (CandidateKind::Braking, SafetyOutcome::Replaced)
+    );
+    // the least deceleration of the cascade's steps that clears the path
+    let steps = braking_steps(cfg.limits.max_accel);
+    let k = steps
+        .iter()
+        .position(|b| braking_profile(&out.before_reflection, 10.0, *b) == out.waypoints)
+        .expect("a braking profile of the proposal's path");
+    if k > 0 {
+        let softer = braking_profile(&out.before_reflection, 10.0, steps[k - 1]);
+        assert!(!crate::reflect::colliding_steps(&frame, &softer, &cfg.reflection).is_empty());
+    }
     assert!(!out.collided_after);
     assert!(!published_collides(&out, &frame, &cfg));
     assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
@@ -268,7 +293,7 @@ async fn a_flagged_plan_with_an_implausible_reflection_becomes_a_clear_stop() {
         .expect("fallback note");
     assert!(
         note.text
-            .starts_with("published a comfortable stop (clear)"),
+            .starts_with("published the braking profile (clear)"),
         "{}",
         note.text
     );
@@ -320,7 +345,7 @@ async fn when_every_candidate_is_flagged_the_least_bad_is_still_published() {
         other => panic!("{other:?}"),
     };
     let kinds: Vec<CandidateKind> = all.iter().map(|c| c.kind).collect();
-    assert!(kinds.contains(&CandidateKind::Planned), "{kinds:?}");
+    assert!(kinds.contains(&CandidateKind::Proposal), "{kinds:?}");
     assert!(kinds.contains(&CandidateKind::ComfortableStop), "{kinds:?}");
     assert!(all.iter().all(|c| !c.is_clear()));
     assert_eq!(published.waypoints, out.waypoints);
