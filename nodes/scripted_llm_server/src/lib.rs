@@ -452,6 +452,38 @@ fn prompt_tokens(body: &Value) -> u64 {
         .sum()
 }
 
+/// The ego's speed from the last `Heading Speed: (v)` in the request's messages.
+fn heading_speed(req: &Value) -> f64 {
+    let marker = "Heading Speed: (";
+    messages(req)
+        .iter()
+        .filter_map(|m| m.get("content").and_then(Value::as_str))
+        .filter_map(|text| {
+            let at = text.rfind(marker)? + marker.len();
+            let end = text[at..].find(')')? + at;
+            text[at..end].trim().parse::<f64>().ok()
+        })
+        .next_back()
+        .filter(|v| v.is_finite())
+        .unwrap_or(0.0)
+}
+
+/// "Planned Trajectory:\n[(0.00,2.50), ...]": straight ahead at the request's speed.
+fn naive_plan(req: &Value, rep103: bool) -> String {
+    let v = heading_speed(req).max(0.0);
+    let points: Vec<String> = (1..=6)
+        .map(|i| {
+            let ahead = v * 0.5 * f64::from(i);
+            if rep103 {
+                format!("({ahead:.2},0.00)")
+            } else {
+                format!("(0.00,{ahead:.2})")
+            }
+        })
+        .collect();
+    format!("Planned Trajectory:\n[{}]", points.join(", "))
+}
+
 fn render(
     body: ReplyBody,
     model: &str,
@@ -518,6 +550,12 @@ fn render(
                 "tool_calls"
             };
             json_ok(completion(model, index, msg, finish, usage))
+        }
+        ReplyBody::NaivePlan { frame } => {
+            let content = naive_plan(req, frame.as_deref() == Some("rep103"));
+            let usage = Some((prompt_tokens(req), approx_tokens(&content)));
+            let msg = json!({"role": "assistant", "content": content});
+            json_ok(completion(model, index, msg, "stop", usage))
         }
         ReplyBody::Json { status, body } => {
             let status = StatusCode::from_u16(status.unwrap_or(200)).unwrap_or(StatusCode::OK);

@@ -234,6 +234,15 @@ pub enum ReplyBody {
     /// HTTP 500 whose body echoes every request header (a badly behaved proxy), to test
     /// that clients redact what servers echo.
     EchoHeaders,
+    /// The naive motion plan an LLM often writes: straight ahead at the current speed,
+    /// six waypoints 0.5 s apart, whatever is in the way. The speed is read from the
+    /// request's last `Heading Speed: (v)` (the ego prompt), 0 without one.
+    NaivePlan {
+        /// Text frame of the waypoints: `paper` (x right, y forward; the default) or
+        /// `rep103` (x forward, y left).
+        #[serde(default)]
+        frame: Option<String>,
+    },
 }
 
 impl Reply {

@@ -167,3 +167,53 @@ async fn binary_serves_a_yaml_script() {
     child.wait().unwrap();
     std::fs::remove_file(&path).unwrap();
 }
+
+#[tokio::test]
+async fn naive_plan_drives_straight_on_at_the_prompts_speed() {
+    let script = r#"
+rules:
+  - when: { last_user_contains: "rep103" }
+    replies: [{ kind: naive_plan, frame: rep103 }]
+  - replies: [{ kind: naive_plan }]
+"#;
+    let server = ScriptedServer::start(Script::from_yaml_str(script).unwrap())
+        .await
+        .unwrap();
+    let http = reqwest::Client::builder().no_proxy().build().unwrap();
+    let base = server.base_url();
+    let content = |v: &Value| {
+        v["choices"][0]["message"]["content"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    // the speed comes from the last Heading Speed in the messages
+    let ego = "*****Ego States:*****\n - Heading Speed: (7.30)\n - Steering: (0.00)";
+    let (s, v) = post(&http, &base, &chat("system", &format!("{ego}\nPlan"), &[])).await;
+    assert_eq!(s, 200);
+    assert_eq!(
+        content(&v),
+        "Planned Trajectory:\n[(0.00,3.65), (0.00,7.30), (0.00,10.95), (0.00,14.60), (0.00,18.25), (0.00,21.90)]"
+    );
+    let (_, v) = post(
+        &http,
+        &base,
+        &chat("Heading Speed: (2.00)", "rep103 please", &[]),
+    )
+    .await;
+    assert!(
+        content(&v).ends_with(
+            "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00), (5.00,0.00), (6.00,0.00)]"
+        ),
+        "{}",
+        content(&v)
+    );
+    // no speed in the prompt: standing still
+    let (_, v) = post(&http, &base, &chat("system", "Plan", &[])).await;
+    assert!(
+        content(&v).contains("(0.00,0.00), (0.00,0.00)"),
+        "{}",
+        content(&v)
+    );
+    server.shutdown().await;
+}
