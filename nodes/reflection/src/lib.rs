@@ -23,6 +23,7 @@
 
 #![warn(missing_docs)]
 
+pub mod coupled;
 pub mod objective;
 mod solver;
 
@@ -33,16 +34,43 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use coupled::Coupled;
 pub use objective::Objective;
 
 /// Waypoints of a plan (3 s at 0.5 s).
 pub const WAYPOINTS: usize = 6;
 
-/// Parameters of self-reflection. The defaults are the reference's batch setting (the one
-/// behind its released results): sigma 1.265, alpha 7.89, filter range 5.0 m, margin 0.0.
+/// Which cost self-reflection minimises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReflectionCost {
+    /// The reference's (UniAD's): tracking plus repulsion, each waypoint on its own.
+    Reference,
+    /// The whole trajectory at once, with acceleration, jerk, reversal and off-road terms
+    /// that couple neighbouring waypoints ([`Coupled`]).
+    #[default]
+    Coupled,
+}
+
+impl ReflectionCost {
+    /// The name in YAML / JSON (`reference`, `coupled`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReflectionCost::Reference => "reference",
+            ReflectionCost::Coupled => "coupled",
+        }
+    }
+}
+
+/// Parameters of self-reflection. The repulsion's defaults are the reference's batch
+/// setting (the one behind its released results): sigma 1.265, alpha 7.89, filter range
+/// 5.0 m, margin 0.0; the coupled cost's weights are tuned on `bags/val` and
+/// `bags/val_extra` (docs/reflection.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReflectionParams {
+    /// The cost to minimise: `coupled` (default) or `reference`.
+    pub cost: ReflectionCost,
     /// Width of the Gaussian repulsion of each obstacle cell, metres (reference 1.265).
     pub sigma: f64,
     /// Weight of the repulsion (reference 7.89); the cost uses alpha / (sqrt(2 pi) sigma).
@@ -59,6 +87,36 @@ pub struct ReflectionParams {
     /// Cells under predicted object boxes repel too, besides occupied forecast cells
     /// (the reference: forecast cells only, i.e. `false`). Each cell counts once.
     pub object_cells: bool,
+    /// Coupled: weight of the deviation from the planned waypoint along the planned
+    /// direction, 1/m^2 (cheap: braking along the path is the first resort).
+    pub track_along: f64,
+    /// Coupled: weight of the deviation across the planned direction, 1/m^2.
+    pub track_lateral: f64,
+    /// Coupled: weight of |a_t|^2, the step sequence's acceleration (s^4/m^2).
+    pub accel_weight: f64,
+    /// Coupled: weight of |j_t|^2, the step sequence's jerk (s^6/m^2).
+    pub jerk_weight: f64,
+    /// Coupled: |a_t| beyond this (m/s^2) pays `limit_weight` per (m/s^2)^2; below the
+    /// plausibility limit (4 m/s^2) for a margin.
+    pub accel_comfort: f64,
+    /// Coupled: |j_t| beyond this (m/s^3) pays `limit_weight` per (m/s^3)^2; below the
+    /// plausibility limit (10 m/s^3).
+    pub jerk_comfort: f64,
+    /// Coupled: weight of the hinges beyond `accel_comfort` and `jerk_comfort`.
+    pub limit_weight: f64,
+    /// Coupled: weight of the hinges on a step against the planned direction and on a
+    /// waypoint more than 0.5 m behind the ego, 1/m^2.
+    pub reverse_weight: f64,
+    /// Coupled: weight of each non-drivable map cell's Gaussian repulsion (width `sigma`);
+    /// 0 turns the term off.
+    pub drivable_weight: f64,
+    /// Coupled: non-drivable cells within this distance of a planned waypoint repel it, m.
+    pub drivable_radius_m: f64,
+    /// Coupled: when the optimised plan still collides, re-solve from it this many times
+    /// more, the repulsion weight multiplied by `retry_factor` each time.
+    pub retries: usize,
+    /// Coupled: factor on the repulsion weight per retry.
+    pub retry_factor: f64,
     /// Geometry of the collision check (ego box, thresholds, `waypoint_dt`); its
     /// `occupied_threshold` also selects the obstacle cells of the cost. `safety_margin`
     /// here is ignored in favour of `margin_m`.
@@ -68,6 +126,19 @@ pub struct ReflectionParams {
 impl Default for ReflectionParams {
     fn default() -> Self {
         ReflectionParams {
+            cost: ReflectionCost::Coupled,
+            track_along: 0.1,
+            track_lateral: 2.0,
+            accel_weight: 0.05,
+            jerk_weight: 0.002,
+            accel_comfort: 3.0,
+            jerk_comfort: 7.0,
+            limit_weight: 20.0,
+            reverse_weight: 100.0,
+            drivable_weight: 0.0,
+            drivable_radius_m: 2.0,
+            retries: 3,
+            retry_factor: 3.0,
             sigma: 1.265,
             alpha: 7.89,
             radius_m: 5.0,
@@ -139,7 +210,57 @@ impl ReflectionParams {
                 "in [-1000, 1000] m",
             ),
         ];
-        for (name, v, lo, hi, want) in ranges {
+        let coupled: [(&'static str, f64, f64, f64, &'static str); 12] = [
+            ("track_along", self.track_along, 1e-6, 1e6, "in [1e-6, 1e6]"),
+            (
+                "track_lateral",
+                self.track_lateral,
+                1e-6,
+                1e6,
+                "in [1e-6, 1e6]",
+            ),
+            ("accel_weight", self.accel_weight, 0.0, 1e6, "in [0, 1e6]"),
+            ("jerk_weight", self.jerk_weight, 0.0, 1e6, "in [0, 1e6]"),
+            (
+                "accel_comfort",
+                self.accel_comfort,
+                0.0,
+                100.0,
+                "in [0, 100] m/s^2",
+            ),
+            (
+                "jerk_comfort",
+                self.jerk_comfort,
+                0.0,
+                1000.0,
+                "in [0, 1000] m/s^3",
+            ),
+            ("limit_weight", self.limit_weight, 0.0, 1e6, "in [0, 1e6]"),
+            (
+                "reverse_weight",
+                self.reverse_weight,
+                0.0,
+                1e6,
+                "in [0, 1e6]",
+            ),
+            (
+                "drivable_weight",
+                self.drivable_weight,
+                0.0,
+                1e6,
+                "in [0, 1e6]",
+            ),
+            (
+                "drivable_radius_m",
+                self.drivable_radius_m,
+                1e-3,
+                1e3,
+                "in [0.001, 1000] m",
+            ),
+            ("retry_factor", self.retry_factor, 1.0, 1e3, "in [1, 1000]"),
+            ("retries", self.retries as f64, 0.0, 10.0, "in 0..=10"),
+        ];
+        for (name, v, lo, hi, want) in ranges.into_iter().chain(coupled) {
             if !(lo..=hi).contains(&v) {
                 return Err(ReflectionError {
                     name,
@@ -203,8 +324,14 @@ pub struct ReflectionOutcome {
     pub obstacle_cells: usize,
     /// Cost of the input (0 when not optimised).
     pub cost_before: f64,
-    /// Cost of `waypoints` (0 when not optimised).
+    /// Cost of `waypoints` (0 when not optimised). The coupled cost's figures are at the
+    /// last stage's repulsion weight.
     pub cost_after: f64,
+    /// The cost that was minimised.
+    pub cost: ReflectionCost,
+    /// Solves run: 1, plus the coupled cost's retries at a raised repulsion weight (0 when
+    /// not optimised).
+    pub stages: usize,
 }
 
 impl ReflectionOutcome {
@@ -223,6 +350,8 @@ impl ReflectionOutcome {
             obstacle_cells: 0,
             cost_before: 0.0,
             cost_after: 0.0,
+            cost: ReflectionCost::Reference,
+            stages: 0,
         }
     }
 }
@@ -253,9 +382,8 @@ fn reasons(report: &CollisionReport) -> String {
     parts.join("; ")
 }
 
-/// Checks `planned` against `frame` and, when a waypoint collides, optimises the waypoints
-/// away from nearby obstacle cells and checks the result again. Never panics: bad input
-/// gives an outcome whose `detail` says what was wrong.
+/// [`reflect_from`] with the start speed read off the plan: |tau_1| / DT (the speed of its
+/// first step).
 ///
 /// ```
 /// use agent_driver_reflection::{reflect, ReflectionParams};
@@ -268,6 +396,46 @@ fn reasons(report: &CollisionReport) -> String {
 pub fn reflect(
     frame: &Frame,
     planned: &[Vec2; WAYPOINTS],
+    params: &ReflectionParams,
+) -> ReflectionOutcome {
+    let dt = params.collision.waypoint_dt;
+    let speed = planned[0].x.hypot(planned[0].y) / dt;
+    reflect_from(frame, planned, speed, params)
+}
+
+/// Checks `planned` against `frame` and, when a waypoint collides, optimises the waypoints
+/// away from nearby obstacle cells with `params.cost` and checks the result again; the
+/// ego moves at `start_speed` m/s along x now (the coupled cost's acceleration starts
+/// from it). Never panics, never loops on NaN: bad input gives an outcome whose `detail`
+/// says what was wrong, and the waypoints are always the input or finite.
+///
+/// ```
+/// use agent_driver_reflection::{reflect_from, ReflectionParams};
+/// use agent_driver_tools::frame::{Frame, Object, Vec2};
+/// // 8 m/s straight into a car parked 18 m ahead: the coupled cost brakes behind it
+/// let car = Object { id: 7, category: "car".into(), position: Vec2::new(18.0, 0.0), yaw: 0.0,
+///     length: 4.5, width: 1.9, velocity: Vec2::default() };
+/// let frame = Frame { objects: Some(vec![car]), ..Frame::default() };
+/// let plan: [Vec2; 6] = std::array::from_fn(|i| Vec2::new(4.0 * (i + 1) as f64, 0.0));
+/// let out = reflect_from(&frame, &plan, 8.0, &ReflectionParams::default());
+/// assert!(out.collided_before && out.optimised && !out.collided_after, "{}", out.detail);
+/// assert!(out.waypoints[5].x < 14.0 && out.waypoints[5].y.abs() < 0.5, "{:?}", out.waypoints);
+/// ```
+pub fn reflect_from(
+    frame: &Frame,
+    planned: &[Vec2; WAYPOINTS],
+    start_speed: f64,
+    params: &ReflectionParams,
+) -> ReflectionOutcome {
+    let mut out = reflect_inner(frame, planned, start_speed, params);
+    out.cost = params.cost;
+    out
+}
+
+fn reflect_inner(
+    frame: &Frame,
+    planned: &[Vec2; WAYPOINTS],
+    start_speed: f64,
     params: &ReflectionParams,
 ) -> ReflectionOutcome {
     if let Err(e) = params.validate() {
@@ -312,6 +480,30 @@ pub fn reflect(
     }
     let why = reasons(&before);
 
+    match params.cost {
+        ReflectionCost::Reference => reference(frame, planned, params, &before, steps_before, why),
+        ReflectionCost::Coupled => coupled(
+            frame,
+            planned,
+            start_speed,
+            params,
+            &before,
+            steps_before,
+            why,
+        ),
+    }
+}
+
+/// The reference's optimisation of a flagged plan, waypoint by waypoint.
+fn reference(
+    frame: &Frame,
+    planned: &[Vec2; WAYPOINTS],
+    params: &ReflectionParams,
+    before: &CollisionReport,
+    steps_before: Vec<usize>,
+    why: String,
+) -> ReflectionOutcome {
+    let check = params.check_params();
     let objective = Objective::new(frame, planned, params);
     let cells = objective.obstacle_count();
     if cells == 0 {
@@ -323,7 +515,7 @@ pub fn reflect(
                 params.radius_m
             ),
         );
-        out.detail.push_str(&missing(&before));
+        out.detail.push_str(&missing(before));
         return out;
     }
 
@@ -365,7 +557,7 @@ pub fn reflect(
             reasons(&after)
         ));
     }
-    detail.push_str(&missing(&before));
+    detail.push_str(&missing(before));
     ReflectionOutcome {
         waypoints,
         collided_before: true,
@@ -380,6 +572,180 @@ pub fn reflect(
         obstacle_cells: cells,
         cost_before,
         cost_after,
+        cost: ReflectionCost::Reference,
+        stages: 1,
+    }
+}
+
+/// Decelerations (m/s^2) of the braked starts the coupled solver may begin from.
+const BRAKING_STARTS: [f64; 3] = [1.0, 2.0, 3.0];
+
+/// `planned`'s path driven from `speed` with a constant deceleration `decel` (stopping
+/// where the speed reaches 0), never ahead of the plan's own progress along the path.
+fn retimed(
+    planned: &[Vec2; WAYPOINTS],
+    speed: f64,
+    decel: f64,
+    dt: f64,
+) -> [Vector2<f64>; WAYPOINTS] {
+    let pts: Vec<Vector2<f64>> = std::iter::once(Vector2::zeros())
+        .chain(planned.iter().map(|p| Vector2::new(p.x, p.y)))
+        .collect();
+    let lengths: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    let v0 = if speed.is_finite() {
+        speed.max(0.0)
+    } else {
+        0.0
+    };
+    let stop = v0 / decel;
+    let mut along = 0.0;
+    std::array::from_fn(|i| {
+        along += lengths[i];
+        let t = (i + 1) as f64 * dt;
+        let tb = t.min(stop);
+        let s = (v0 * tb - 0.5 * decel * tb * tb).min(along);
+        // the point at arc length s along the polyline
+        let mut rest = s;
+        for (k, l) in lengths.iter().enumerate() {
+            if rest <= *l {
+                return if *l > 0.0 {
+                    pts[k] + (pts[k + 1] - pts[k]) * (rest / l)
+                } else {
+                    pts[k]
+                };
+            }
+            rest -= l;
+        }
+        pts[WAYPOINTS]
+    })
+}
+
+/// The coupled optimisation of a flagged plan: all waypoints at once, re-solved at a raised
+/// repulsion weight while the result still collides (`retries`).
+fn coupled(
+    frame: &Frame,
+    planned: &[Vec2; WAYPOINTS],
+    start_speed: f64,
+    params: &ReflectionParams,
+    before: &CollisionReport,
+    steps_before: Vec<usize>,
+    why: String,
+) -> ReflectionOutcome {
+    let check = params.check_params();
+    let mut objective = Coupled::new(frame, planned, start_speed, params);
+    let cells = objective.obstacle_count();
+    if cells == 0 {
+        let mut out = ReflectionOutcome::kept(
+            planned,
+            steps_before,
+            format!(
+                "collision at waypoint {why}, but no obstacle cell lies within {} m of any waypoint: plan kept",
+                params.radius_m
+            ),
+        );
+        out.detail.push_str(&missing(before));
+        return out;
+    }
+    let settings = solver::Settings {
+        max_iterations: params.max_iterations,
+        tolerance: params.tolerance,
+        // braking moves late waypoints several metres: a longer trust bound than the
+        // reference's, still on the Gaussians' scale
+        max_step: 2.0 * params.sigma,
+    };
+    // the solver starts from the plan or from its path braked at a constant deceleration,
+    // whichever costs least: from inside an obstacle the descent may otherwise settle on
+    // a swerve where braking along the path is cheaper (a human brakes before swerving)
+    let mut x = objective.targets();
+    let mut best = objective.value_at(&x);
+    for decel in BRAKING_STARTS {
+        let braked = retimed(planned, start_speed, decel, params.collision.waypoint_dt);
+        let v = objective.value_at(&braked);
+        if v < best {
+            (x, best) = (braked, v);
+        }
+    }
+    let (mut iterations, mut converged, mut stages) = (0, true, 0);
+    let mut scale = 1.0;
+    let mut waypoints = *planned;
+    let mut steps_after = steps_before.clone();
+    for stage in 0..=params.retries {
+        if stage > 0 {
+            scale *= params.retry_factor;
+            objective.set_repulsion_scale(scale);
+            objective.regather(frame, &waypoints, params);
+            // from the last point, unless the raised weight makes it dearer than the
+            // input (so the reported cost never rises above the input's)
+            let start = objective.targets();
+            if objective.value_at(&start) < objective.value_at(&x) {
+                x = start;
+            }
+        }
+        let r = solver::minimise_full(&objective, x, &settings);
+        stages += 1;
+        iterations += r.iterations;
+        converged = r.converged;
+        if !r.point.iter().all(|p| p.x.is_finite() && p.y.is_finite()) {
+            break;
+        }
+        x = r.point;
+        waypoints = x.map(|p| Vec2::new(p.x, p.y));
+        steps_after = flagged(&check_collision(frame, &waypoints, &check));
+        if steps_after.is_empty() {
+            break;
+        }
+    }
+    let optimised = stages > 0 && waypoints != *planned;
+    if !optimised {
+        let mut out = ReflectionOutcome::kept(
+            planned,
+            steps_before,
+            format!("collision at waypoint {why}; the coupled optimisation found no better plan: plan kept"),
+        );
+        out.detail.push_str(&missing(before));
+        return out;
+    }
+    let cost_before = objective.value(planned);
+    let cost_after = objective.value(&waypoints);
+    let after = check_collision(frame, &waypoints, &check);
+    let shift = planned
+        .iter()
+        .zip(&waypoints)
+        .map(|(a, b)| Vector2::new(a.x - b.x, a.y - b.y).norm())
+        .fold(0.0, f64::max);
+    let off_road = objective.off_road_count();
+    let mut detail = format!(
+        "collision at waypoint {why}; coupled optimisation over {cells} obstacle cells{} in {iterations} Newton iterations{}, {stages} stage{}{} (cost {cost_before:.3} -> {cost_after:.3}, largest shift {shift:.2} m); ",
+        if off_road > 0 { format!(" and {off_road} off-road cells") } else { String::new() },
+        if converged { "" } else { " without converging" },
+        if stages == 1 { "" } else { "s" },
+        if stages > 1 { format!(" (repulsion x{scale})") } else { String::new() },
+    );
+    if steps_after.is_empty() {
+        detail.push_str("optimised plan is clear");
+    } else {
+        detail.push_str(&format!(
+            "optimised plan still collides at waypoint {}",
+            reasons(&after)
+        ));
+    }
+    detail.push_str(&missing(before));
+    ReflectionOutcome {
+        waypoints,
+        collided_before: true,
+        collided_after: !steps_after.is_empty(),
+        optimised: true,
+        iterations,
+        colliding_steps_before: steps_before,
+        colliding_steps_after: steps_after,
+        detail,
+        checked: true,
+        converged,
+        obstacle_cells: cells,
+        cost_before,
+        cost_after,
+        cost: ReflectionCost::Coupled,
+        stages,
     }
 }
 

@@ -194,6 +194,21 @@ impl Objective {
         self.obstacles.iter().map(Vec::len).sum()
     }
 
+    /// Obstacle cell centres of waypoint `step`, for the coupled cost.
+    pub(crate) fn obstacle_set(&self, step: usize) -> &[Vector2<f64>] {
+        &self.obstacles[step]
+    }
+
+    /// Adds cells to waypoint `step`'s set (the coupled cost's continuation).
+    pub(crate) fn extend_set(&mut self, step: usize, cells: Vec<Vector2<f64>>) {
+        self.obstacles[step].extend(cells);
+    }
+
+    /// The repulsion's weight `alpha / (sqrt(2 pi) sigma)`.
+    pub(crate) fn weight(&self) -> f64 {
+        self.weight
+    }
+
     /// The planned waypoint `step` the cost pulls towards.
     pub(crate) fn target(&self, step: usize) -> Vector2<f64> {
         self.targets[step]

@@ -9,7 +9,9 @@
 
 use nalgebra::{Matrix2, Vector2};
 
+use crate::coupled::{Coupled, Matrix12, Vector12};
 use crate::objective::Objective;
+use crate::WAYPOINTS;
 
 /// Result of minimising one waypoint's block.
 #[derive(Clone, Copy, Debug)]
@@ -124,6 +126,166 @@ pub(crate) fn minimise_block(j: &Objective, step: usize, s: &Settings) -> BlockR
     }
     BlockResult {
         point: p,
+        iterations,
+        converged,
+    }
+}
+
+/// Result of minimising the coupled cost over all 12 variables.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FullResult {
+    pub point: [Vector2<f64>; WAYPOINTS],
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+fn to_vec(x: &[Vector2<f64>; WAYPOINTS]) -> Vector12 {
+    Vector12::from_fn(|i, _| x[i / 2][i % 2])
+}
+
+fn add(x: &[Vector2<f64>; WAYPOINTS], d: &Vector12, a: f64) -> [Vector2<f64>; WAYPOINTS] {
+    std::array::from_fn(|i| x[i] + Vector2::new(d[2 * i], d[2 * i + 1]) * a)
+}
+
+/// Scales `d` so that no waypoint moves farther than `max_step`.
+fn cap(d: &mut Vector12, max_step: f64) {
+    let longest = (0..WAYPOINTS)
+        .map(|i| d[2 * i].hypot(d[2 * i + 1]))
+        .fold(0.0, f64::max);
+    if longest > max_step {
+        *d *= max_step / longest;
+    }
+}
+
+/// A 2 x 2 symmetric block with its eigenvalues replaced by their absolute values,
+/// floored at `floor`.
+fn abs_block(b: &Matrix2<f64>, floor: f64) -> Matrix2<f64> {
+    let (lambda, v) = eigen2(b);
+    let mut out = Matrix2::zeros();
+    for k in 0..2 {
+        out += v[k] * v[k].transpose() * lambda[k].abs().max(floor);
+    }
+    out
+}
+
+/// Armijo backtracking over all waypoints.
+fn line_search_full(
+    j: &Coupled,
+    x: &[Vector2<f64>; WAYPOINTS],
+    f: f64,
+    slope: f64,
+    d: &Vector12,
+) -> Option<([Vector2<f64>; WAYPOINTS], f64)> {
+    let mut a = 1.0;
+    for _ in 0..30 {
+        let cand = add(x, d, a);
+        let fc = j.value_at(&cand);
+        if fc.is_finite() && fc < f && fc <= f + 1e-4 * a * slope {
+            return Some((cand, fc));
+        }
+        a *= 0.5;
+    }
+    None
+}
+
+/// Minimises the coupled cost from `start`: Newton steps on the 12 variables with the
+/// repulsion blocks made positive definite (absolute eigenvalues), Levenberg-Marquardt
+/// damping where the Cholesky factorisation still fails, a trust bound of `max_step` per
+/// waypoint and an Armijo line search; the steepest descent is the fallback direction, and
+/// at a stationary point that is not a minimum it leaves along negative curvature.
+pub(crate) fn minimise_full(
+    j: &Coupled,
+    start: [Vector2<f64>; WAYPOINTS],
+    s: &Settings,
+) -> FullResult {
+    let mut x = start;
+    let mut iterations = 0;
+    let mut converged = false;
+    while iterations < s.max_iterations {
+        let e = j.eval(&x);
+        let g = e.gradient;
+        if !(e.value.is_finite()
+            && g.iter().all(|v| v.is_finite())
+            && e.convex.iter().all(|v| v.is_finite())
+            && e.blocks.iter().all(|b| b.iter().all(|v| v.is_finite())))
+        {
+            break;
+        }
+        let mut true_h = e.convex;
+        for (i, b) in e.blocks.iter().enumerate() {
+            let mut view = true_h.fixed_view_mut::<2, 2>(2 * i, 2 * i);
+            view += b;
+        }
+        let scale = 1.0 + true_h.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut directions: [Option<Vector12>; 3] = [None, None, None];
+        if g.norm() <= s.tolerance {
+            let eig = true_h.symmetric_eigen();
+            let (k, lowest) = eig.eigenvalues.iter().copied().enumerate().fold(
+                (0, f64::INFINITY),
+                |b, (i, l)| if l < b.1 { (i, l) } else { b },
+            );
+            if lowest.is_nan() || lowest >= -1e-9 * scale {
+                converged = true;
+                break;
+            }
+            let mut v: Vector12 = eig.eigenvectors.column(k).into_owned();
+            let n = (0..WAYPOINTS)
+                .map(|i| v[2 * i].hypot(v[2 * i + 1]))
+                .fold(0.0, f64::max);
+            if n > 0.0 {
+                v *= s.max_step / n;
+            }
+            directions[0] = Some(v);
+            directions[1] = Some(-v);
+        } else {
+            let floor = 1e-8 * scale;
+            let mut h: Matrix12 = e.convex;
+            for (i, b) in e.blocks.iter().enumerate() {
+                let mut view = h.fixed_view_mut::<2, 2>(2 * i, 2 * i);
+                view += abs_block(b, floor);
+            }
+            let mut damping = 0.0;
+            for _ in 0..8 {
+                let damped = h + Matrix12::identity() * damping;
+                if let Some(c) = damped.cholesky() {
+                    let mut d = -c.solve(&g);
+                    if d.iter().all(|v| v.is_finite()) {
+                        cap(&mut d, s.max_step);
+                        directions[0] = Some(d);
+                        break;
+                    }
+                }
+                damping = if damping == 0.0 {
+                    1e-6 * scale
+                } else {
+                    damping * 100.0
+                };
+            }
+            let mut d = -g;
+            cap(&mut d, s.max_step);
+            directions[1] = Some(d);
+        }
+        let accepted = directions
+            .into_iter()
+            .flatten()
+            .find_map(|d| line_search_full(j, &x, e.value, g.dot(&d), &d));
+        let Some((next, _)) = accepted else {
+            converged = g.norm() <= 1e-6 * (1.0 + e.value.abs());
+            break;
+        };
+        iterations += 1;
+        let moved = (to_vec(&next) - to_vec(&x)).norm();
+        x = next;
+        if moved <= 1e-12 * (1.0 + to_vec(&x).norm()) {
+            converged = true;
+            break;
+        }
+    }
+    if !converged && iterations == s.max_iterations {
+        converged = j.eval(&x).gradient.norm() <= s.tolerance;
+    }
+    FullResult {
+        point: x,
         iterations,
         converged,
     }

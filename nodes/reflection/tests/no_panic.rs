@@ -1,7 +1,9 @@
 //! Property: no plan, frame or parameter set makes `reflect` panic, its outcome keeps
 //! its own invariants, and `colliding_steps` agrees with its checks.
 
-use agent_driver_reflection::{colliding_steps, reflect, ReflectionParams};
+use agent_driver_reflection::{
+    colliding_steps, reflect, reflect_from, ReflectionCost, ReflectionParams,
+};
 use agent_driver_tools::frame::{Frame, Mode, Object, OccupancyForecast, Prediction, Vec2};
 use agent_driver_tools::grid::{Grid, GridMeta};
 use proptest::prelude::*;
@@ -124,10 +126,16 @@ fn any_params() -> impl Strategy<Value = ReflectionParams> {
         0usize..40,
         any::<bool>(),
         any::<bool>(),
+        any::<bool>(),
     )
         .prop_map(
-            |(sigma, alpha, radius_m, margin_m, max_iterations, object_cells, both)| {
+            |(sigma, alpha, radius_m, margin_m, max_iterations, object_cells, both, coupled)| {
                 let mut p = ReflectionParams {
+                    cost: if coupled {
+                        ReflectionCost::Coupled
+                    } else {
+                        ReflectionCost::Reference
+                    },
                     sigma,
                     alpha,
                     radius_m,
@@ -162,7 +170,8 @@ proptest! {
             prop_assert!(out.waypoints.iter().all(|w| w.is_finite()));
             prop_assert!(out.collided_before);
             prop_assert!(out.cost_after <= out.cost_before, "{} > {}", out.cost_after, out.cost_before);
-            prop_assert!(out.iterations <= params.max_iterations);
+            let stages = if params.cost == ReflectionCost::Coupled { params.retries + 1 } else { 1 };
+            prop_assert!(out.iterations <= params.max_iterations * stages);
         } else {
             for (got, given) in out.waypoints.iter().zip(&plan) {
                 prop_assert_eq!(got.x.to_bits(), given.x.to_bits());
@@ -172,6 +181,29 @@ proptest! {
         }
         if plan.iter().any(|w| !w.is_finite()) {
             prop_assert!(!out.checked && out.collided_before);
+        }
+    }
+
+    /// Finite plans at any start speed on a random frame: the coupled cost (the default)
+    /// returns finite waypoints, the input's or better ones, and stops within its caps.
+    #[test]
+    fn coupled_output_is_finite(
+        frame in any_frame(),
+        plan in prop::array::uniform6((-12.0f64..12.0, -12.0f64..12.0).prop_map(|(x, y)| Vec2::new(x, y))),
+        speed in prop_oneof![4 => 0.0f64..20.0, 1 => Just(f64::NAN), 1 => Just(-3.0), 1 => Just(1e300)],
+        retries in 0usize..4,
+    ) {
+        let params = ReflectionParams { retries, ..ReflectionParams::default() };
+        let out = reflect_from(&frame, &plan, speed, &params);
+        prop_assert_eq!(out.cost, ReflectionCost::Coupled);
+        prop_assert!(out.waypoints.iter().all(|w| w.is_finite()), "{:?}", out.waypoints);
+        prop_assert_eq!(colliding_steps(&frame, &out.waypoints, &params), out.colliding_steps_after.clone());
+        if out.optimised {
+            prop_assert!(out.stages >= 1 && out.stages <= retries + 1);
+            prop_assert!(out.iterations <= params.max_iterations * out.stages);
+            prop_assert!(out.cost_after <= out.cost_before, "{} > {}", out.cost_after, out.cost_before);
+        } else {
+            prop_assert_eq!(out.waypoints, plan);
         }
     }
 }

@@ -1,10 +1,19 @@
-//! Self-reflection, specified by example: given a frame and a plan, what `reflect` returns.
+//! Self-reflection, specified by example: given a frame and a plan, what `reflect` returns
+//! with the reference's cost (the coupled cost's examples are in `tests/coupled.rs`).
 
-use agent_driver_reflection::{reflect, Objective, ReflectionParams, WAYPOINTS};
+use agent_driver_reflection::{reflect, Objective, ReflectionCost, ReflectionParams, WAYPOINTS};
 use agent_driver_tools::frame::{Frame, Mode, Object, OccupancyForecast, Prediction, Vec2};
 use agent_driver_tools::grid::{Grid, GridMeta};
 
 const TIMES: [f64; 5] = [0.0, 0.5, 1.0, 1.5, 2.0];
+
+/// The defaults with the reference's cost, which these examples specify bit for bit.
+fn reference() -> ReflectionParams {
+    ReflectionParams {
+        cost: ReflectionCost::Reference,
+        ..ReflectionParams::default()
+    }
+}
 
 /// A reference-geometry grid (200 x 200, 0.5 m) with `value(centre)` per cell.
 fn grid(value: impl Fn(Vec2) -> f32) -> Grid {
@@ -57,7 +66,7 @@ fn bits(p: &[Vec2; WAYPOINTS]) -> Vec<(u64, u64)> {
 fn moves_waypoints_out_of_a_parked_car() {
     let frame = parked_car(Vec2::new(6.0, 0.0));
     let plan = straight(1.0, 0.02);
-    let p = ReflectionParams::default();
+    let p = reference();
     let out = reflect(&frame, &plan, &p);
     assert!(out.checked && out.collided_before, "{}", out.detail);
     assert_eq!(out.colliding_steps_before, vec![1, 2, 3, 4, 5]);
@@ -98,7 +107,7 @@ fn clear_plan_is_returned_bit_for_bit() {
             if i == 0 { -0.0 } else { 1e-17 },
         )
     });
-    let out = reflect(&frame, &plan, &ReflectionParams::default());
+    let out = reflect(&frame, &plan, &reference());
     assert_eq!(bits(&out.waypoints), bits(&plan));
     assert!(out.checked && !out.collided_before && !out.collided_after && !out.optimised);
     assert_eq!(out.iterations, 0);
@@ -109,7 +118,7 @@ fn clear_plan_is_returned_bit_for_bit() {
 fn converges_within_its_iteration_cap_to_a_minimum() {
     let frame = parked_car(Vec2::new(6.0, 0.0));
     let plan = straight(1.0, 0.02);
-    let p = ReflectionParams::default();
+    let p = reference();
     let out = reflect(&frame, &plan, &p);
     assert!(out.converged, "{}", out.detail);
     assert!(out.iterations > 0 && out.iterations <= p.max_iterations);
@@ -154,7 +163,7 @@ fn obstacles_beyond_the_radius_are_ignored() {
         }),
         ..Frame::default()
     };
-    let p = ReflectionParams::default();
+    let p = reference();
     let (a, b) = (frame(near), frame(with_wall));
     let ja = Objective::new(&a, &plan, &p);
     let jb = Objective::new(&b, &plan, &p);
@@ -184,7 +193,7 @@ fn obstacles_beyond_the_radius_are_ignored() {
 fn gradient_and_hessian_match_finite_differences() {
     let frame = parked_car(Vec2::new(6.0, 0.3));
     let plan = straight(1.0, 0.02);
-    let j = Objective::new(&frame, &plan, &ReflectionParams::default());
+    let j = Objective::new(&frame, &plan, &reference());
     assert!(j.obstacle_count() > 100);
     let h = 1e-5;
     // points inside, at the edge of and beside the car
@@ -250,7 +259,7 @@ fn each_waypoint_sees_the_forecast_frame_of_its_time() {
     let plan = [Vec2::new(12.0, 0.0); WAYPOINTS];
     let p = ReflectionParams {
         radius_m: 30.0,
-        ..ReflectionParams::default()
+        ..reference()
     };
     let j = Objective::new(&frame, &plan, &p);
     let mean_x = |step: usize| {
@@ -300,7 +309,7 @@ fn predicted_boxes_repel_when_there_is_no_forecast() {
         ..Frame::default()
     };
     let plan = straight(2.0, 0.05);
-    let p = ReflectionParams::default();
+    let p = reference();
     let out = reflect(&frame, &plan, &p);
     assert!(out.collided_before && out.optimised, "{}", out.detail);
     assert!(out.detail.contains("object 3"), "{}", out.detail);
@@ -351,7 +360,7 @@ fn leaves_a_symmetric_saddle_along_negative_curvature() {
         ..Frame::default()
     };
     let plan = [centre; WAYPOINTS];
-    let p = ReflectionParams::default();
+    let p = reference();
     let j = Objective::new(&frame, &plan, &p);
     assert!(j.gradient(&plan).norm() < 1e-9);
     let out = reflect(&frame, &plan, &p);
@@ -367,17 +376,13 @@ fn bad_input_gives_a_reason_not_a_panic() {
     let frame = parked_car(Vec2::new(6.0, 0.0));
     let mut plan = straight(1.0, 0.0);
     plan[3].y = f64::NAN;
-    let out = reflect(&frame, &plan, &ReflectionParams::default());
+    let out = reflect(&frame, &plan, &reference());
     assert!(!out.checked && out.collided_before && out.collided_after && !out.optimised);
     assert_eq!(out.colliding_steps_before, vec![3]);
     assert_eq!(bits(&out.waypoints), bits(&plan));
     assert!(out.detail.contains("[3] are not finite"), "{}", out.detail);
 
-    let empty = reflect(
-        &Frame::default(),
-        &straight(1.0, 0.0),
-        &ReflectionParams::default(),
-    );
+    let empty = reflect(&Frame::default(), &straight(1.0, 0.0), &reference());
     assert!(!empty.checked && !empty.collided_before && !empty.optimised);
     assert!(empty
         .detail
@@ -385,7 +390,7 @@ fn bad_input_gives_a_reason_not_a_panic() {
 
     let bad = ReflectionParams {
         sigma: f64::NAN,
-        ..ReflectionParams::default()
+        ..reference()
     };
     let out = reflect(&frame, &straight(1.0, 0.0), &bad);
     assert!(!out.checked && out.collided_after && !out.optimised);
@@ -396,11 +401,7 @@ fn bad_input_gives_a_reason_not_a_panic() {
         occupancy: Some(OccupancyForecast::default()),
         ..parked_car(Vec2::new(6.0, 0.0))
     };
-    let out = reflect(
-        &no_grids,
-        &straight(1.0, 0.02),
-        &ReflectionParams::default(),
-    );
+    let out = reflect(&no_grids, &straight(1.0, 0.02), &reference());
     assert!(
         out.checked && out.collided_before && out.optimised,
         "{}",
@@ -415,6 +416,7 @@ fn params_default_to_the_reference_and_validation_names_the_field() {
         (p.sigma, p.alpha, p.radius_m, p.margin_m),
         (1.265, 7.89, 5.0, 0.0)
     );
+    assert_eq!(p.cost, ReflectionCost::Coupled);
     assert!(p.validate().is_ok());
     assert_eq!(p.check_params().safety_margin, 0.0);
     let m = ReflectionParams {
