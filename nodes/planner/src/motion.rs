@@ -143,6 +143,10 @@ pub enum MotionError {
 /// Steps shorter than this (m per 0.5 s) have no direction worth checking.
 const MIN_DIRECTED_STEP: f64 = 0.25;
 
+/// Rounding slack of the acceleration and jerk limits: a plan braking at exactly the
+/// limit (the IDM's clamp, the braking profile) must not fail it by the last bit.
+const LIMIT_SLACK: f64 = 1e-6;
+
 /// Checks finiteness and plausibility of `w` for an ego moving at `speed` m/s.
 pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<(), MotionError> {
     if let Some(i) = w.iter().position(|p| !p.is_finite()) {
@@ -166,7 +170,7 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
         }
         let a_signed = (v - v_prev) / DT;
         let a = a_signed.abs();
-        if a > lim.max_accel {
+        if a > lim.max_accel + LIMIT_SLACK {
             return Err(MotionError::Accel {
                 step: i + 1,
                 accel: a,
@@ -175,7 +179,7 @@ pub fn check_plausible(w: &Waypoints, speed: f64, lim: &MotionLimits) -> Result<
         }
         if let Some(a0) = a_prev {
             let jerk = (a_signed - a0).abs() / DT;
-            if jerk > lim.max_jerk {
+            if jerk > lim.max_jerk + LIMIT_SLACK {
                 return Err(MotionError::Jerk {
                     step: i + 1,
                     jerk,

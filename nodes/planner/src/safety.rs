@@ -112,6 +112,9 @@ pub struct Candidate {
     pub colliding: Vec<usize>,
     /// Why it is not plausible, if it is not.
     pub implausible: Option<MotionError>,
+    /// Why no vehicle could follow it even braking at the emergency limit, if so
+    /// ([`MotionLimits::emergency`]; `None` also whenever `implausible` is `None`).
+    pub infeasible: Option<MotionError>,
 }
 
 /// What every candidate is checked against: self-reflection's collision check on the
@@ -138,18 +141,24 @@ impl Checks<'_> {
         waypoints: Waypoints,
         source: Source,
     ) -> Candidate {
+        let emergency = self.limits.emergency();
         let limits = if kind == CandidateKind::EmergencyStop {
-            self.limits.emergency()
+            &emergency
         } else {
-            self.limits.clone()
+            self.limits
         };
+        let implausible = check_plausible(&waypoints, self.speed, limits).err();
+        let infeasible = implausible
+            .as_ref()
+            .and_then(|_| check_plausible(&waypoints, self.speed, &emergency).err());
         Candidate {
             kind,
             name,
             waypoints,
             source,
             colliding: colliding_steps(self.frame, &waypoints, self.reflection),
-            implausible: check_plausible(&waypoints, self.speed, &limits).err(),
+            implausible,
+            infeasible,
         }
     }
 }
@@ -196,10 +205,11 @@ pub struct Choice {
 }
 
 /// The first clear candidate, in the order given (the order of preference). When none is
-/// clear, the least bad: a plausible one before an implausible one (a plan the vehicle
-/// cannot follow is no plan), then the one whose first collision comes latest (the next
-/// frame replans long before), then the one with the fewest colliding waypoints, then
-/// the earlier in the order. `None` only for no candidates.
+/// clear, the least bad: one a vehicle can follow (within the emergency limits) before
+/// one it cannot (a plan the vehicle cannot follow is no plan), then the one whose first
+/// collision comes latest (none at all is latest; the next frame replans long before),
+/// then the plausible before the merely uncomfortable, then the one with the fewest
+/// colliding waypoints, then the earlier in the order. `None` only for no candidates.
 pub fn choose_safe_candidate(candidates: &[Candidate]) -> Option<Choice> {
     if let Some(index) = candidates.iter().position(Candidate::is_clear) {
         return Some(Choice {
@@ -212,8 +222,9 @@ pub fn choose_safe_candidate(candidates: &[Candidate]) -> Option<Choice> {
         .enumerate()
         .min_by_key(|(i, c)| {
             (
-                c.implausible.is_some(),
+                c.infeasible.is_some(),
                 Reverse(c.colliding.first().copied().unwrap_or(usize::MAX)),
+                c.implausible.is_some(),
                 c.colliding.len(),
                 *i,
             )
@@ -580,6 +591,7 @@ mod tests {
             source: Source::Embedded,
             colliding,
             implausible: implausible.then_some(MotionError::Backtrack { step: 2 }),
+            infeasible: implausible.then_some(MotionError::Backtrack { step: 2 }),
         }
     }
 
@@ -604,7 +616,7 @@ mod tests {
 
     #[test]
     fn when_all_are_flagged_the_least_bad_is_chosen() {
-        // plausible before implausible, even when the implausible one is clear of objects
+        // followable before infeasible, even when the infeasible one is clear of objects
         let c = [
             flagged(CandidateKind::Reflected, vec![], true),
             flagged(CandidateKind::Proposal, vec![0, 1, 2], false),
@@ -616,6 +628,15 @@ mod tests {
                 all_flagged: true
             })
         );
+        // but merely uncomfortable (within the emergency limits) and clear of objects
+        // beats colliding
+        let mut jerky = flagged(CandidateKind::Reflected, vec![], true);
+        jerky.infeasible = None;
+        let c = [
+            flagged(CandidateKind::Proposal, vec![0, 1, 2], false),
+            jerky,
+        ];
+        assert_eq!(choose_safe_candidate(&c).unwrap().index, 1);
         // then the latest first collision, then the fewest colliding waypoints
         let c = [
             flagged(CandidateKind::Reflected, vec![1, 2], false),
