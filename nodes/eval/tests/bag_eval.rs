@@ -336,3 +336,102 @@ fn bad_input_gives_clear_errors() {
     let a = args(&tmp.path().join("nothing"), vec![]);
     assert!(run(&a).is_err());
 }
+
+/// `PlanResult` as it was before the safety cascade's fields: the same fields up to
+/// `invalid_outputs`, nothing after (CDR is positional, so this is the old wire form).
+#[derive(serde::Serialize)]
+struct PlanResultBeforeSafetyFields {
+    header: Header,
+    waypoints: Vec<Point>,
+    text_frame_waypoints: Vec<Point>,
+    waypoints_before_reflection: Vec<Point>,
+    driving_plan: String,
+    source: String,
+    reason: String,
+    collision_before_reflection: bool,
+    collision_after_reflection: bool,
+    latencies: Vec<(String, f64)>,
+    llm_calls: u32,
+    prompt_tokens: u32,
+    completion_tokens: u32,
+    invalid_outputs: u32,
+}
+
+/// The plans of [`write_plans`], in the message version before the safety fields, with
+/// that version's schema text in the bag.
+fn write_old_plans(dir: &Path, keyframes: &[(i64, f64)]) {
+    let type_name = <PlanResult as agent_driver_interfaces::RosMessage>::TYPE_NAME;
+    let definition = <PlanResult as agent_driver_interfaces::RosMessage>::DEFINITION;
+    // the schema without the appended fields and constants
+    let (own, deps) = definition.split_once("\n===").expect("dependency blocks");
+    let old_own: String = own
+        .lines()
+        .filter(|l| !l.contains("safety") && !l.contains("CANDIDATE_") && !l.contains("SAFETY_"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(!old_own.contains("safety_candidate") && old_own.contains("invalid_outputs"));
+    let old_definition = format!("{old_own}==={deps}");
+    let mut bag = BagWriter::create(dir, WriterOptions::default()).unwrap();
+    let topic = bag
+        .add_topic(
+            "/agent_driver/plan",
+            type_name,
+            &old_definition,
+            &[Qos::reliable(10)],
+        )
+        .unwrap();
+    for &(t, v) in &keyframes[..keyframes.len() - 1] {
+        let straight: Vec<[f64; 2]> = (1..=6).map(|k| [v * 0.5 * k as f64, 0.0]).collect();
+        let left: Vec<[f64; 2]> = straight.iter().map(|p| [p[0], 3.0]).collect();
+        let msg = PlanResultBeforeSafetyFields {
+            header: header(t, "base_link"),
+            waypoints: points(&left),
+            text_frame_waypoints: Vec::new(),
+            waypoints_before_reflection: points(&straight),
+            driving_plan: String::new(),
+            source: "reflected".into(),
+            reason: String::new(),
+            collision_before_reflection: true,
+            collision_after_reflection: false,
+            latencies: vec![("reflection".into(), 0.001)],
+            llm_calls: 0,
+            prompt_tokens: 0,
+            completion_tokens: 0,
+            invalid_outputs: 0,
+        };
+        let cdr = agent_driver_interfaces::to_cdr(&msg).unwrap();
+        // the current type cannot read it: it is the old version
+        assert!(agent_driver_interfaces::from_cdr::<PlanResult>(&cdr).is_err());
+        bag.write(topic, t as u64, t as u64, &cdr).unwrap();
+    }
+    bag.finish().unwrap();
+}
+
+#[test]
+fn plan_bags_from_before_the_safety_fields_score_as_before() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tmp.path().join("scenario");
+    let keyframes = write_scenario(&scenario);
+    let (old, new) = (tmp.path().join("old"), tmp.path().join("new"));
+    write_old_plans(&old, &keyframes);
+    write_plans(&new, &keyframes);
+    let mut a = args(
+        &scenario,
+        vec![
+            format!("old={}", old.display()),
+            format!("new={}", new.display()),
+        ],
+    );
+    a.allow_missing = true;
+    a.baselines = false;
+    let report = run(&a).unwrap();
+    let (o, n) = (&report.runs[0], &report.runs[1]);
+    assert_eq!((o.run.name.as_str(), n.run.name.as_str()), ("old", "new"));
+    assert_eq!(o.metrics.missing, 1);
+    assert_eq!(o.metrics.stp3.l2, n.metrics.stp3.l2);
+    assert_eq!(
+        o.metrics.uniad.collisions_per_step,
+        n.metrics.uniad.collisions_per_step
+    );
+    assert_eq!(o.run.frames[0].source, "reflected");
+}
