@@ -452,7 +452,8 @@ fn prompt_tokens(body: &Value) -> u64 {
         .sum()
 }
 
-/// The ego's speed from the last `Heading Speed: (v)` in the request's messages.
+/// The last `Heading Speed: (d)` in the request's messages: in the reference's prompt
+/// unit, metres per 0.5 s step.
 fn heading_speed(req: &Value) -> f64 {
     let marker = "Heading Speed: (";
     messages(req)
@@ -470,10 +471,10 @@ fn heading_speed(req: &Value) -> f64 {
 
 /// "Planned Trajectory:\n[(0.00,2.50), ...]": straight ahead at the request's speed.
 fn naive_plan(req: &Value, rep103: bool) -> String {
-    let v = heading_speed(req).max(0.0);
+    let per_step = heading_speed(req).max(0.0);
     let points: Vec<String> = (1..=6)
         .map(|i| {
-            let ahead = v * 0.5 * f64::from(i);
+            let ahead = per_step * f64::from(i);
             if rep103 {
                 format!("({ahead:.2},0.00)")
             } else {

@@ -236,7 +236,8 @@ pub enum ReplyBody {
     EchoHeaders,
     /// The naive motion plan an LLM often writes: straight ahead at the current speed,
     /// six waypoints 0.5 s apart, whatever is in the way. The speed is read from the
-    /// request's last `Heading Speed: (v)` (the ego prompt), 0 without one.
+    /// request's last `Heading Speed: (d)` (the ego prompt; the reference's unit, metres
+    /// per 0.5 s step), 0 without one.
     NaivePlan {
         /// Text frame of the waypoints: `paper` (x right, y forward; the default) or
         /// `rep103` (x forward, y left).

@@ -187,13 +187,13 @@ rules:
             .unwrap()
             .to_string()
     };
-    // the speed comes from the last Heading Speed in the messages
+    // the speed comes from the last Heading Speed in the messages, in metres per 0.5 s
     let ego = "*****Ego States:*****\n - Heading Speed: (7.30)\n - Steering: (0.00)";
     let (s, v) = post(&http, &base, &chat("system", &format!("{ego}\nPlan"), &[])).await;
     assert_eq!(s, 200);
     assert_eq!(
         content(&v),
-        "Planned Trajectory:\n[(0.00,3.65), (0.00,7.30), (0.00,10.95), (0.00,14.60), (0.00,18.25), (0.00,21.90)]"
+        "Planned Trajectory:\n[(0.00,7.30), (0.00,14.60), (0.00,21.90), (0.00,29.20), (0.00,36.50), (0.00,43.80)]"
     );
     let (_, v) = post(
         &http,
@@ -203,7 +203,7 @@ rules:
     .await;
     assert!(
         content(&v).ends_with(
-            "[(1.00,0.00), (2.00,0.00), (3.00,0.00), (4.00,0.00), (5.00,0.00), (6.00,0.00)]"
+            "[(2.00,0.00), (4.00,0.00), (6.00,0.00), (8.00,0.00), (10.00,0.00), (12.00,0.00)]"
         ),
         "{}",
         content(&v)
