@@ -8,7 +8,7 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use agent_driver_reflection::{reflect, Objective, ReflectionParams};
+use agent_driver_reflection::{reflect, Coupled, Objective, ReflectionCost, ReflectionParams};
 use agent_driver_tools::frame::{Frame, Mode, Object, OccupancyForecast, Prediction, Vec2};
 use agent_driver_tools::grid::{Grid, GridMeta};
 use agent_driver_tools::occupancy::check_collision;
@@ -144,6 +144,10 @@ fn benches(c: &mut Criterion) {
     let (frame, into_leader, behind) = scene(false);
     let (dense, dense_plan, _) = scene(true);
     let p = ReflectionParams::default();
+    let r = ReflectionParams {
+        cost: ReflectionCost::Reference,
+        ..ReflectionParams::default()
+    };
     let cp = p.check_params();
     let first = reflect(&frame, &into_leader, &p);
     assert!(
@@ -152,8 +156,19 @@ fn benches(c: &mut Criterion) {
         first.detail
     );
     assert!(!reflect(&frame, &behind, &p).collided_before);
-    eprintln!("bench scene: {}", first.detail);
-    eprintln!("dense scene: {}", reflect(&dense, &dense_plan, &p).detail);
+    eprintln!("bench scene, coupled: {}", first.detail);
+    eprintln!(
+        "dense scene, coupled: {}",
+        reflect(&dense, &dense_plan, &p).detail
+    );
+    eprintln!(
+        "bench scene, reference: {}",
+        reflect(&frame, &into_leader, &r).detail
+    );
+    eprintln!(
+        "dense scene, reference: {}",
+        reflect(&dense, &dense_plan, &r).detail
+    );
 
     let mut g = c.benchmark_group("reflection");
     g.measurement_time(Duration::from_secs(5));
@@ -163,15 +178,21 @@ fn benches(c: &mut Criterion) {
     g.bench_function("reflect clear plan (check only)", |b| {
         b.iter(|| reflect(black_box(&frame), black_box(&behind), &p))
     });
-    g.bench_function(
-        "reflect colliding plan (check + optimise + re-check)",
-        |b| b.iter(|| reflect(black_box(&frame), black_box(&into_leader), &p)),
-    );
-    g.bench_function("reflect colliding plan, dense (about 416 cells)", |b| {
-        b.iter(|| reflect(black_box(&dense), black_box(&dense_plan), &p))
-    });
+    for (name, q) in [("coupled", &p), ("reference", &r)] {
+        g.bench_function(
+            format!("reflect colliding plan (check + optimise + re-check), {name}"),
+            |b| b.iter(|| reflect(black_box(&frame), black_box(&into_leader), q)),
+        );
+        g.bench_function(
+            format!("reflect colliding plan, dense (about 416 cells), {name}"),
+            |b| b.iter(|| reflect(black_box(&dense), black_box(&dense_plan), q)),
+        );
+    }
     g.bench_function("Objective::new (obstacle sets)", |b| {
         b.iter(|| Objective::new(black_box(&frame), black_box(&into_leader), &p))
+    });
+    g.bench_function("Coupled::new (obstacle sets, directions)", |b| {
+        b.iter(|| Coupled::new(black_box(&frame), black_box(&into_leader), 5.2, &p))
     });
     g.finish();
 }
@@ -209,6 +230,10 @@ fn main() {
         let (frame, into_leader, behind) = scene(false);
         let (dense, dense_plan, _) = scene(true);
         let p = ReflectionParams::default();
+        let r = ReflectionParams {
+            cost: ReflectionCost::Reference,
+            ..ReflectionParams::default()
+        };
         let cp = p.check_params();
         percentiles("check_collision (colliding plan)", || {
             black_box(check_collision(&frame, &into_leader, &cp));
@@ -216,11 +241,13 @@ fn main() {
         percentiles("reflect clear plan", || {
             black_box(reflect(&frame, &behind, &p));
         });
-        percentiles("reflect colliding plan", || {
-            black_box(reflect(&frame, &into_leader, &p));
-        });
-        percentiles("reflect colliding plan, dense", || {
-            black_box(reflect(&dense, &dense_plan, &p));
-        });
+        for (name, q) in [("coupled", &p), ("reference", &r)] {
+            percentiles(&format!("reflect colliding plan, {name}"), || {
+                black_box(reflect(&frame, &into_leader, q));
+            });
+            percentiles(&format!("reflect colliding plan, dense, {name}"), || {
+                black_box(reflect(&dense, &dense_plan, q));
+            });
+        }
     }
 }

@@ -239,13 +239,26 @@ pub(crate) fn minimise_full(
             directions[1] = Some(-v);
         } else {
             let floor = 1e-8 * scale;
+            // where the whole Hessian is positive definite, its own Newton step converges
+            // quadratically; else the blocks are made definite (absolute eigenvalues)
             let mut h: Matrix12 = e.convex;
+            let exact = true_h.cholesky().and_then(|c| {
+                let mut d = -c.solve(&g);
+                d.iter().all(|v| v.is_finite()).then(|| {
+                    cap(&mut d, s.max_step);
+                    d
+                })
+            });
             for (i, b) in e.blocks.iter().enumerate() {
                 let mut view = h.fixed_view_mut::<2, 2>(2 * i, 2 * i);
                 view += abs_block(b, floor);
             }
             let mut damping = 0.0;
             for _ in 0..8 {
+                if exact.is_some() {
+                    directions[0] = exact;
+                    break;
+                }
                 let damped = h + Matrix12::identity() * damping;
                 if let Some(c) = damped.cholesky() {
                     let mut d = -c.solve(&g);
