@@ -313,3 +313,47 @@ fn serde_names_and_validation_of_the_new_parameters() {
         assert!(e.to_string().contains(name), "{e}");
     }
 }
+
+#[test]
+fn off_road_cells_keep_a_swerve_on_the_road() {
+    // too close to brake for: a car 9 m ahead, a little left of the lane centre, so the
+    // descent swerves right; the road ends 1.5 m right of the centre, the left lane is free
+    let mut frame = scene(&[(Vec2::new(9.0, 0.3), 0.0)], &[]);
+    let meta = GridMeta::reference();
+    let road = Grid::new(
+        meta,
+        (0..40_000)
+            .map(|i| {
+                let q = meta.centre_of(i % 200, i / 200);
+                if (-1.5..6.0).contains(&q.y) {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+    )
+    .unwrap();
+    let mut layers = agent_driver_tools::frame::MapLayers::default();
+    layers.layers.insert("drivable".into(), road);
+    frame.map = Some(layers);
+    let plan = naive(8.0);
+    let off = ReflectionParams {
+        drivable_weight: 0.0,
+        ..ReflectionParams::default()
+    };
+    let on = ReflectionParams {
+        drivable_weight: 30.0,
+        drivable_radius_m: 3.0,
+        ..ReflectionParams::default()
+    };
+    let a = reflect_from(&frame, &plan, 8.0, &off);
+    let b = reflect_from(&frame, &plan, 8.0, &on);
+    assert!(b.detail.contains("off-road cells"), "{}", b.detail);
+    assert!(!a.detail.contains("off-road cells"), "{}", a.detail);
+    // without the term the swerve leaves the road; with it every waypoint stays on it
+    // (here at the price of still colliding: the term is off by default, docs/reflection.md)
+    let off_road = |w: &[Vec2; WAYPOINTS]| w.iter().filter(|p| p.y < -1.5).count();
+    assert!(off_road(&a.waypoints) >= 2, "{:?}", a.waypoints);
+    assert_eq!(off_road(&b.waypoints), 0, "{:?}", b.waypoints);
+}

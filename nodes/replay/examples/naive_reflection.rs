@@ -82,6 +82,8 @@ struct Tally {
     fixed: usize,
     /// Fixed ones that stay within 1 m of the lane centre line (braked, not swerved).
     braked: usize,
+    /// Reflections whose cost had non-drivable map cells (`drivable_weight` > 0).
+    off_road: usize,
     failures: BTreeMap<String, usize>,
     micros: Vec<f64>,
 }
@@ -122,6 +124,9 @@ fn main() -> Result<()> {
                 let t = Instant::now();
                 let out = reflect_from(&f.frame, &naive, v0, &p);
                 tally.micros.push(t.elapsed().as_secs_f64() * 1e6);
+                if out.detail.contains("off-road cells") {
+                    tally.off_road += 1;
+                }
                 let why = if !out.optimised {
                     Err("not optimised".to_string())
                 } else if out.collided_after {
@@ -158,6 +163,12 @@ fn main() -> Result<()> {
         }
     }
     println!("keyframes: {keyframes}; naive plans the check flags: {flagged}");
+    if base.drivable_weight > 0.0 {
+        println!(
+            "coupled reflections with non-drivable cells in the cost: {}",
+            tallies[0].off_road
+        );
+    }
     for (cost, tally) in costs.iter().zip(tallies.iter_mut()) {
         tally.micros.sort_by(f64::total_cmp);
         let q = |p: f64| {
