@@ -11,6 +11,7 @@
 //!        + sum_t w_a |a_t|^2 + W (|a_t| - A)_+^2                       a_t = (p_t - 2 p_t-1 + p_t-2) / DT^2
 //!        + sum_{t>=2} w_j |j_t|^2 + W (|j_t| - J)_+^2                  j_t = (a_t - a_t-1) / DT
 //!        + sum_t w_rev ((-u_t . (p_t - p_t-1))_+^2 + (-(x_t + 0.5))_+^2) no turning back, not behind the ego
+//!        + sum_t sum_{j=1,2} 10 w_rev (-(p_t - p_t-1) . (p_t-j - p_t-j-1))_+^2  no step against the two before
 //! ```
 //!
 //! `u_t` is the unit direction of the planned step into waypoint t (the previous one, or
@@ -22,9 +23,11 @@
 //! which is what keeps the result inside the planner's plausibility limits; the quadratic
 //! terms alone would trade a little smoothness for any amount of repulsion.
 //!
-//! Every term but the two repulsions is convex (quadratics and squared hinges of norms or
-//! of linear functions), so their Hessian is exact and positive semi-definite; the
-//! repulsions add one 2 x 2 block per waypoint, which the solver makes positive definite.
+//! Every term but the repulsions and the step-against-step hinge is convex (quadratics and
+//! squared hinges of norms or of linear functions), so their Hessian is exact and positive
+//! semi-definite; the repulsions add one 2 x 2 block per waypoint, which the solver makes
+//! positive definite, and the bilinear hinge's Hessian is split into its Gauss-Newton part
+//! (positive semi-definite) and an indefinite rest that only the exact Newton step uses.
 
 use agent_driver_tools::frame::{layer, Frame, Vec2};
 use agent_driver_tools::grid::Grid;
@@ -43,6 +46,10 @@ const DRIVABLE_THRESHOLD: f32 = 0.5;
 /// Waypoints may lie this far behind the ego before the reverse hinge acts, metres (the
 /// plausibility check allows 1 m).
 const BEHIND_SLACK: f64 = 0.5;
+/// Factor on `reverse_weight` for a step turning back against the previous step (the
+/// hinge is on a product of two steps, m^2, so it needs more weight to bite on the
+/// half-metre steps of a near stop).
+const TURN_WEIGHT: f64 = 10.0;
 /// A planned step shorter than this has no direction of its own, metres.
 const MIN_DIRECTED_STEP: f64 = 0.25;
 
@@ -53,6 +60,9 @@ pub(crate) struct Eval {
     pub gradient: Vector12,
     /// Hessian of every term but the repulsions (exact, positive semi-definite).
     pub convex: Matrix12,
+    /// The rest of the turning-back hinge's Hessian (its Gauss-Newton part is in
+    /// `convex`): indefinite, so only the exact Newton step uses it.
+    pub indefinite: Matrix12,
     /// Hessian of each waypoint's repulsion (exact, may be indefinite).
     pub blocks: [Matrix2<f64>; WAYPOINTS],
 }
@@ -362,16 +372,63 @@ impl Coupled {
     }
 
     /// The reverse hinges of waypoint `t` (from 1): against the planned step direction,
-    /// and behind the ego. Value, gradient and Hessian per residual (the step, the point).
+    /// against the previous step, and behind the ego; adds their gradient and Hessian
+    /// (convex part, indefinite rest) to `acc` when given.
     fn reverse_terms(
         &self,
         x: &[Vector2<f64>; WAYPOINTS],
         t: usize,
-        acc: &mut Option<(&mut Vector12, &mut Matrix12)>,
+        acc: &mut Option<(&mut Vector12, &mut Matrix12, &mut Matrix12)>,
     ) -> f64 {
         let mut value = 0.0;
         if self.w_reverse == 0.0 {
             return value;
+        }
+        // s = (p_t - p_t-1) . (p_t-j - p_t-j-1), j = 1, 2: negative when the step turns
+        // back by more than 90 degrees against one of the two steps before it (the second
+        // one too, as the check skips a pause of tiny steps); s is bilinear, so its hinge
+        // W s^2 has a Gauss-Newton part 2W grad(s) grad(s)^T and an indefinite rest
+        // 2W s Hess(s)
+        for j in 1..=2i32 {
+            let ti = t as i32;
+            if ti - j - 1 < -1 {
+                continue;
+            }
+            let k = [ti, ti - 1, ti - j, ti - j - 1];
+            let (ca, cb) = ([1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0]);
+            let a = self.pos(x, k[0]) - self.pos(x, k[1]);
+            let b = self.pos(x, k[2]) - self.pos(x, k[3]);
+            let sv = a.dot(&b);
+            if sv >= 0.0 {
+                continue;
+            }
+            let w = self.w_reverse * TURN_WEIGHT;
+            value += w * sv * sv;
+            let Some((g, h, rest)) = acc else {
+                continue;
+            };
+            let ds: [Vector2<f64>; 4] = std::array::from_fn(|m| b * ca[m] + a * cb[m]);
+            for m in 0..4 {
+                if k[m] < 1 {
+                    continue;
+                }
+                let i = 2 * (k[m] as usize - 1);
+                g[i] += 2.0 * w * sv * ds[m].x;
+                g[i + 1] += 2.0 * w * sv * ds[m].y;
+                for l in 0..4 {
+                    if k[l] < 1 {
+                        continue;
+                    }
+                    let jj = 2 * (k[l] as usize - 1);
+                    let mut gn = h.fixed_view_mut::<2, 2>(i, jj);
+                    gn += ds[m] * ds[l].transpose() * (2.0 * w);
+                    let c = ca[m] * cb[l] + cb[m] * ca[l];
+                    if c != 0.0 {
+                        let mut r = rest.fixed_view_mut::<2, 2>(i, jj);
+                        r += Matrix2::identity() * (2.0 * w * sv * c);
+                    }
+                }
+            }
         }
         let u = self.along[t - 1];
         let step = Lin {
@@ -381,7 +438,7 @@ impl Coupled {
         let s = u.dot(&self.eval_lin(x, &step));
         if s < 0.0 {
             value += self.w_reverse * s * s;
-            if let Some((g, h)) = acc {
+            if let Some((g, h, _)) = acc {
                 let gr = u * (2.0 * self.w_reverse * s);
                 let hr = u * u.transpose() * (2.0 * self.w_reverse);
                 scatter(&step, gr, &hr, g, h);
@@ -390,7 +447,7 @@ impl Coupled {
         let behind = x[t - 1].x + BEHIND_SLACK;
         if behind < 0.0 {
             value += self.w_reverse * behind * behind;
-            if let Some((g, h)) = acc {
+            if let Some((g, h, _)) = acc {
                 let e = Vector2::new(1.0, 0.0);
                 let point = Lin {
                     k: [t as i32],
@@ -433,6 +490,7 @@ impl Coupled {
         let mut value = 0.0;
         let mut g = Vector12::zeros();
         let mut h = Matrix12::zeros();
+        let mut rest = Matrix12::zeros();
         let mut blocks = [Matrix2::zeros(); WAYPOINTS];
         for i in 0..WAYPOINTS {
             let d = x[i] - self.targets[i];
@@ -470,12 +528,13 @@ impl Coupled {
                 value += v;
                 scatter(&lin, gr, &hr, &mut g, &mut h);
             }
-            value += self.reverse_terms(x, t, &mut Some((&mut g, &mut h)));
+            value += self.reverse_terms(x, t, &mut Some((&mut g, &mut h, &mut rest)));
         }
         Eval {
             value,
             gradient: g,
             convex: h,
+            indefinite: rest,
             blocks,
         }
     }
@@ -493,7 +552,7 @@ impl Coupled {
     /// Hessian over the 12 variables (banded: neighbours up to three steps apart couple).
     pub fn hessian(&self, tau: &[Vec2; WAYPOINTS]) -> Matrix12 {
         let e = self.eval(&tau.map(|p| Vector2::new(p.x, p.y)));
-        let mut h = e.convex;
+        let mut h = e.convex + e.indefinite;
         for (i, b) in e.blocks.iter().enumerate() {
             let mut view = h.fixed_view_mut::<2, 2>(2 * i, 2 * i);
             view += b;

@@ -211,7 +211,7 @@ pub(crate) fn minimise_full(
         {
             break;
         }
-        let mut true_h = e.convex;
+        let mut true_h = e.convex + e.indefinite;
         for (i, b) in e.blocks.iter().enumerate() {
             let mut view = true_h.fixed_view_mut::<2, 2>(2 * i, 2 * i);
             view += b;
