@@ -75,6 +75,8 @@ def good_script() -> dict:
             stage_rule("tools", TOOL_STAGE, [tool_calls()]),
             stage_rule("reasoning", REASONING_STAGE, [text(REASONING)]),
             stage_rule("motion", MOTION_STAGE, [text(MOTION)]),
+            # the one repair of a frame (a motion plan beyond the limits): the same answer
+            stage_rule("repair", "Your answer was not valid", [text(MOTION)]),
         ],
     }
 
@@ -211,22 +213,30 @@ def test_the_openai_reasoner_plans_every_frame_through_the_services(server_facto
     requests = server.requests()
     assert len(requests) == sum(p.llm_calls for p in plans)
     assert len(requests) <= 4 * len(plans)
-    assert {r["rule"] for r in requests} == {"tools", "reasoning", "motion"}
+    assert {r["rule"] for r in requests} - {"repair"} == {"tools", "reasoning", "motion"}
     # the scripted plan was taken where it is plausible, rejected (and counted) elsewhere;
-    # a fallback is either such a rejected reply or the safety rule after self-reflection
-    # (a flagged plan replaced by the embedded plan or a comfortable stop, which must then
-    # be clear unless every candidate was flagged)
+    # a fallback is either such a rejected reply or the safety cascade after the proposal
+    # was flagged (a later candidate, which must then be clear unless every candidate was
+    # flagged); PlanResult.safety_candidate / safety_outcome say which
     by_source = {s: [p for p in plans if p.source == s] for s in ("llm", "reflected", "fallback")}
     assert by_source["llm"] or by_source["reflected"], [p.reason for p in plans]
+    names = {"braking": "braking profile", "embedded": "embedded plan",
+             "comfortable_stop": "comfortable stop", "emergency_stop": "emergency stop"}
+    later = set(names)
     for p in by_source["fallback"]:
         invalid_reply = p.invalid_outputs >= 1 and "motion plan: invalid reply" in p.reason
-        safety_rule = "published the embedded plan" in p.reason or "published a comfortable stop" in p.reason
-        assert invalid_reply or safety_rule or "every candidate is flagged" in p.reason, p.reason
-        if safety_rule and "every candidate is flagged" not in p.reason:
+        safety_rule = p.safety_candidate in later and p.safety_outcome in (1, 2)
+        assert invalid_reply or safety_rule, (p.safety_candidate, p.safety_outcome, p.reason)
+        if safety_rule:
+            assert f"{names[p.safety_candidate]} (" in p.reason or p.reason.endswith(names[p.safety_candidate]), p.reason
+        if safety_rule and p.safety_outcome == 1:
             assert not p.collision_after_reflection, p.reason
     for p in plans:
+        assert p.safety_outcome in (0, 1, 2), p.safety_outcome
+        if p.safety_outcome == 0:
+            assert p.safety_candidate == "proposal" and not p.collision_before_reflection
         if p.collision_after_reflection:
-            assert "every candidate is flagged" in p.reason, p.reason
+            assert p.safety_outcome == 2 and "every candidate is flagged" in p.reason, p.reason
     for p in plans:
         trace = traces[stamp(p)]
         stages = [s.stage for s in trace.steps]
