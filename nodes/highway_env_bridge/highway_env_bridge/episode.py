@@ -110,6 +110,8 @@ class Reply:
     reason: str = ""
     driving_plan: str = ""
     latency_ms: Optional[float] = None
+    # the planner's safety cascade: which candidate went out (PlanResult.safety_candidate)
+    safety_candidate: str = ""
 
 
 class Planner(Protocol):
@@ -141,6 +143,7 @@ class Metrics:
     speed_errors: list = field(default_factory=list)
     latencies: list = field(default_factory=list)
     sources: dict = field(default_factory=dict)
+    safety: dict = field(default_factory=dict)
     keyframes: int = 0
     plans: int = 0
     misses: int = 0
@@ -254,6 +257,8 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
                 else:
                     m.plans += 1
                     m.sources[reply.source] = m.sources.get(reply.source, 0) + 1
+                    if reply.safety_candidate:
+                        m.safety[reply.safety_candidate] = m.safety.get(reply.safety_candidate, 0) + 1
                     if reply.source == "fallback":
                         m.fallbacks += 1
                     if reply.latency_ms is not None:
@@ -326,6 +331,7 @@ def _run(env, setting, seed, episode_index, policy, planner, noise, grid, tracke
         "plan_misses": m.misses,
         "fallbacks": m.fallbacks,
         "sources": m.sources,
+        "safety_candidates": m.safety,
         "latency_ms": m.latencies,
         "lateral_error_mean": _mean(m.lateral_errors),
         "lateral_error_max": _max(m.lateral_errors),

@@ -383,7 +383,8 @@ class GraphBridge:
                   f"({len(waypoints)} waypoints); a miss", file=sys.stderr, flush=True)
             return None
         return ep.Reply(waypoints, source=result.source, reason=result.reason,
-                        driving_plan=result.driving_plan, latency_ms=latency_ms)
+                        driving_plan=result.driving_plan, latency_ms=latency_ms,
+                        safety_candidate=getattr(result, "safety_candidate", ""))
 
     def _publish(self, msgs: list) -> None:
         for key, msg in msgs:

@@ -8,12 +8,12 @@ from highway_env_bridge.episode import ConstantVelocityPlanner, Reply, Setting, 
 class Scripted:
     """A test double of the planner: waypoints from a function of the keyframe."""
 
-    def __init__(self, fn, source="embedded"):
-        self.fn, self.source, self.seen = fn, source, []
+    def __init__(self, fn, source="embedded", safety=""):
+        self.fn, self.source, self.safety, self.seen = fn, source, safety, []
 
     def plan(self, kf):
         self.seen.append(kf)
-        return Reply(self.fn(kf), source=self.source, latency_ms=1.0)
+        return Reply(self.fn(kf), source=self.source, latency_ms=1.0, safety_candidate=self.safety)
 
 
 class Missing:
@@ -59,10 +59,11 @@ def test_misses_are_counted_and_the_car_keeps_its_lane_meanwhile():
     assert (r["plans"], r["plan_misses"]) == (0, 10)
 
 
-def test_fallbacks_and_sources_are_counted():
-    fb = Scripted(lambda kf: [(12.5 * k, 0.0) for k in range(1, 7)], source="fallback")
+def test_fallbacks_sources_and_safety_candidates_are_counted():
+    fb = Scripted(lambda kf: [(12.5 * k, 0.0) for k in range(1, 7)], source="fallback", safety="braking")
     r = run_episode(EMPTY, 1, 0, "graph", fb)
     assert r["fallbacks"] == r["plans"] == 10 and r["sources"] == {"fallback": 10}
+    assert r["safety_candidates"] == {"braking": 10}
 
 
 def test_the_idm_baseline_drives_without_a_planner():
