@@ -184,6 +184,74 @@ proptest! {
         }
     }
 
+    /// Cars near a random plan (detections and predictions only, so the sets come from the
+    /// boxes): most plans flag, and the coupled cost's output is finite, re-checked, never
+    /// costlier than the input and not behind the ego by more than the plan allows.
+    #[test]
+    fn coupled_output_near_cars_is_finite(
+        cars in prop::collection::vec((2.0f64..30.0, -3.0f64..3.0, -0.5f64..0.5, 0.0f64..10.0), 1..5),
+        speed in 0.0f64..16.0,
+        wobble in prop::array::uniform6((-1.5f64..1.5, -1.0f64..1.0)),
+    ) {
+        let objects: Vec<Object> = cars
+            .iter()
+            .enumerate()
+            .map(|(i, (x, y, yaw, _))| Object {
+                id: i as u32,
+                category: "car".into(),
+                position: Vec2::new(*x, *y),
+                yaw: *yaw,
+                length: 4.5,
+                width: 1.9,
+                velocity: Vec2::default(),
+            })
+            .collect();
+        let predictions = cars
+            .iter()
+            .enumerate()
+            .map(|(i, (x, y, yaw, v))| Prediction {
+                object_id: i as u32,
+                category: "car".into(),
+                position: Vec2::new(*x, *y),
+                modes: vec![Mode {
+                    confidence: 1.0,
+                    time_step: 0.5,
+                    waypoints: (1..=6)
+                        .map(|k| {
+                            let t = 0.5 * k as f64;
+                            Vec2::new(x + v * t * yaw.cos(), y + v * t * yaw.sin())
+                        })
+                        .collect(),
+                }],
+            })
+            .collect();
+        let frame = Frame {
+            objects: Some(objects),
+            predictions: Some(predictions),
+            occupancy: None,
+            map: None,
+        };
+        let plan: [Vec2; 6] = std::array::from_fn(|i| {
+            let t = 0.5 * (i + 1) as f64;
+            Vec2::new(speed * t + wobble[i].0, wobble[i].1)
+        });
+        let params = ReflectionParams::default();
+        let out = reflect_from(&frame, &plan, speed, &params);
+        prop_assert!(out.checked, "{}", out.detail);
+        prop_assert!(out.waypoints.iter().all(|w| w.is_finite()), "{:?}", out.waypoints);
+        prop_assert_eq!(colliding_steps(&frame, &out.waypoints, &params), out.colliding_steps_after.clone());
+        if out.optimised {
+            prop_assert!(out.cost_after <= out.cost_before, "{} > {}", out.cost_after, out.cost_before);
+            prop_assert!(out.stages <= params.retries + 1);
+            // the reverse hinge holds the plan within its slack of the ego (0.5 m) and the
+            // check's 1 m, unless the input itself went behind
+            let behind = plan.iter().map(|w| -w.x).fold(0.0, f64::max);
+            prop_assert!(out.waypoints.iter().all(|w| -w.x <= behind.max(1.0)), "{:?}", out.waypoints);
+        } else {
+            prop_assert_eq!(out.waypoints, plan);
+        }
+    }
+
     /// Finite plans at any start speed on a random frame: the coupled cost (the default)
     /// returns finite waypoints, the input's or better ones, and stops within its caps.
     #[test]
