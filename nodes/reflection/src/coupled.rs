@@ -6,6 +6,7 @@
 //!
 //! ```text
 //! J(tau) = sum_t w_al (u_t . d_t)^2 + w_lat (n_t . d_t)^2              tracking, d_t = tau_t - tau_hat_t
+//!          (w_al = track_along behind the planned waypoint, track_ahead ahead of it)
 //!        + s * alpha / (sqrt(2 pi) sigma) * sum_t sum_{o in O_t} exp(-|tau_t - o|^2 / (2 sigma^2))
 //!        + w_drv * sum_t sum_{q in D_t} exp(-|tau_t - q|^2 / (2 sigma^2))  non-drivable cells
 //!        + sum_t w_a |a_t|^2 + W (|a_t| - A)_+^2                       a_t = (p_t - 2 p_t-1 + p_t-2) / DT^2
@@ -77,6 +78,7 @@ pub struct Coupled {
     v0: f64,
     dt: f64,
     w_along: f64,
+    w_ahead: f64,
     w_lateral: f64,
     w_accel: f64,
     w_jerk: f64,
@@ -230,6 +232,7 @@ impl Coupled {
             },
             dt: params.collision.waypoint_dt,
             w_along: params.track_along,
+            w_ahead: params.track_ahead,
             w_lateral: params.track_lateral,
             w_accel: params.accel_weight,
             w_jerk: params.jerk_weight,
@@ -460,10 +463,18 @@ impl Coupled {
         value
     }
 
-    fn tracking(&self, i: usize) -> Matrix2<f64> {
+    /// The tracking term's Hessian at deviation `d` of waypoint `i`: piecewise
+    /// quadratic along the planned direction (behind the planned waypoint `w_along`,
+    /// ahead of it `w_ahead`; value and gradient are continuous where they meet).
+    fn tracking(&self, i: usize, d: Vector2<f64>) -> Matrix2<f64> {
         let u = self.along[i];
         let n = Vector2::new(-u.y, u.x);
-        (u * u.transpose() * self.w_along + n * n.transpose() * self.w_lateral) * 2.0
+        let w_along = if u.dot(&d) > 0.0 {
+            self.w_ahead
+        } else {
+            self.w_along
+        };
+        (u * u.transpose() * w_along + n * n.transpose() * self.w_lateral) * 2.0
     }
 
     /// The cost at `x` (no derivatives: the line search's evaluation).
@@ -471,7 +482,7 @@ impl Coupled {
         let mut f = 0.0;
         for i in 0..WAYPOINTS {
             let d = x[i] - self.targets[i];
-            f += 0.5 * d.dot(&(self.tracking(i) * d));
+            f += 0.5 * d.dot(&(self.tracking(i, d) * d));
             f += self.repulsion(i, x[i], false).0;
             let t = i + 1;
             let a = self.eval_lin(x, &self.accel(t));
@@ -494,7 +505,7 @@ impl Coupled {
         let mut blocks = [Matrix2::zeros(); WAYPOINTS];
         for i in 0..WAYPOINTS {
             let d = x[i] - self.targets[i];
-            let ht = self.tracking(i);
+            let ht = self.tracking(i, d);
             let gt = ht * d;
             value += 0.5 * d.dot(&gt);
             let point = Lin {

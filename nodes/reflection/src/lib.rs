@@ -92,6 +92,10 @@ pub struct ReflectionParams {
     pub track_along: f64,
     /// Coupled: weight of the deviation across the planned direction, 1/m^2.
     pub track_lateral: f64,
+    /// Coupled: weight of the deviation along the planned direction when the waypoint is
+    /// *ahead* of the planned one, 1/m^2: escaping an obstacle by speeding up costs what
+    /// swerving does, not what braking does.
+    pub track_ahead: f64,
     /// Coupled: weight of |a_t|^2, the step sequence's acceleration (s^4/m^2).
     pub accel_weight: f64,
     /// Coupled: weight of |j_t|^2, the step sequence's jerk (s^6/m^2).
@@ -129,6 +133,7 @@ impl Default for ReflectionParams {
             cost: ReflectionCost::Coupled,
             track_along: 0.1,
             track_lateral: 2.0,
+            track_ahead: 2.0,
             accel_weight: 0.05,
             jerk_weight: 0.002,
             accel_comfort: 3.0,
@@ -210,8 +215,9 @@ impl ReflectionParams {
                 "in [-1000, 1000] m",
             ),
         ];
-        let coupled: [(&'static str, f64, f64, f64, &'static str); 12] = [
+        let coupled: [(&'static str, f64, f64, f64, &'static str); 13] = [
             ("track_along", self.track_along, 1e-6, 1e6, "in [1e-6, 1e6]"),
+            ("track_ahead", self.track_ahead, 1e-6, 1e6, "in [1e-6, 1e6]"),
             (
                 "track_lateral",
                 self.track_lateral,
