@@ -43,6 +43,10 @@ planner:
       experience_weight: 0.5      # weight of the retrieved path at score 1
       idm_headway: 1.4            # IDM time headway behind a leader, s
       idm_min_gap: 3.0            # IDM standstill gap, m
+      experience_speed_mismatch: 2.0  # m/s of unexplained 3 s speed change that gates the experience's timing out
+      experience_lateral_mismatch: 1.0  # m sideways at 3 s that gates the experience's path out on a clear way
+      follow_speed_margin: 1.0  # m/s above a leader moving away the desired speed may rise to
+      follow_max_speed: 20.0  # m/s, the desired speed behind a leader at most
     openai:                       # the openai reasoner (reasoner: openai)
       protocol: all_at_once       # all_at_once: every schema in one call, <= 4 calls a frame | per_module: the reference's YES/NO per module
       max_tool_calls: 6           # tool calls executed per frame at most

@@ -216,6 +216,14 @@ pub struct EmbeddedNodeParams {
     pub idm_headway: f64,
     /// [`EmbeddedParams::idm_min_gap`].
     pub idm_min_gap: f64,
+    /// [`EmbeddedParams::experience_speed_mismatch`].
+    pub experience_speed_mismatch: f64,
+    /// [`EmbeddedParams::experience_lateral_mismatch`].
+    pub experience_lateral_mismatch: f64,
+    /// [`EmbeddedParams::follow_speed_margin`].
+    pub follow_speed_margin: f64,
+    /// [`EmbeddedParams::follow_max_speed`].
+    pub follow_max_speed: f64,
 }
 
 /// `openai.*`: the openai reasoner's settings ([`OpenAiSettings`], whose defaults these
@@ -278,6 +286,10 @@ impl Default for PlannerParams {
                 experience_weight: embedded.experience_weight,
                 idm_headway: embedded.idm_headway,
                 idm_min_gap: embedded.idm_min_gap,
+                experience_speed_mismatch: embedded.experience_speed_mismatch,
+                experience_lateral_mismatch: embedded.experience_lateral_mismatch,
+                follow_speed_margin: embedded.follow_speed_margin,
+                follow_max_speed: embedded.follow_max_speed,
             },
             openai: OpenAiParams {
                 protocol: protocol_name(openai.protocol).into(),
@@ -378,6 +390,10 @@ impl PlannerParams {
                 experience_weight: self.embedded.experience_weight,
                 idm_headway: self.embedded.idm_headway,
                 idm_min_gap: self.embedded.idm_min_gap,
+                experience_speed_mismatch: self.embedded.experience_speed_mismatch,
+                experience_lateral_mismatch: self.embedded.experience_lateral_mismatch,
+                follow_speed_margin: self.embedded.follow_speed_margin,
+                follow_max_speed: self.embedded.follow_max_speed,
                 ..EmbeddedParams::default()
             },
             reflection: ReflectionParams::default(),
@@ -428,6 +444,10 @@ impl agent_driver_params::NodeParams for PlannerParams {
             doc("embedded.experience_weight", "weight of the retrieved path at score 1").range_f64(0.0, 1.0),
             doc("embedded.idm_headway", "IDM time headway behind a leader, s").range_f64(0.1, 5.0),
             doc("embedded.idm_min_gap", "IDM standstill gap, m").range_f64(0.0, 20.0),
+            doc("embedded.experience_speed_mismatch", "experience gating: the unexplained 3 s speed change, m/s, at which the experience's timing has no weight left (0: gating off)").range_f64(0.0, 20.0),
+            doc("embedded.experience_lateral_mismatch", "experience gating: sideways move at 3 s, m, at which the experience's path shape has no weight left on a clear way (0: off)").range_f64(0.0, 20.0),
+            doc("embedded.follow_speed_margin", "following: the desired speed may rise to the leader's plus this, m/s").range_f64(0.0, 10.0),
+            doc("embedded.follow_max_speed", "following: the desired speed behind a leader never exceeds this, m/s").range_f64(1.0, 60.0),
             doc("openai.protocol", "tool choice: all_at_once (every schema in one call, <= 4 calls a frame) or per_module (the reference's YES/NO per module)")
                 .one_of(&["all_at_once", "per_module"]),
             doc("openai.max_tool_calls", "tool calls executed per frame at most").range_i64(0, 64),

@@ -27,6 +27,8 @@ pub struct Experience {
     pub score: f64,
     /// Its driving plan.
     pub driving_plan: String,
+    /// The scenario text it was stored with (ego prompt and perception).
+    pub description: String,
 }
 
 /// What the memory stage gathered.
@@ -151,6 +153,7 @@ fn recall_of(r: &QueryMemoryResponse, cfg: &ChainConfig) -> Recall {
                 waypoints: w,
                 score: r.chosen.score,
                 driving_plan: r.chosen.driving_plan.clone(),
+                description: r.chosen.description.clone(),
             });
         }
     }

@@ -15,7 +15,8 @@ use super::Source;
 use crate::config::ChainConfig;
 use crate::ego::EgoState;
 use crate::embedded::{
-    blend, cot_text, kinematic_plan, motion_plan, notable_objects, NotableObject, SeenObject,
+    blend_gated, cot_text, described_objects, gate_experience, kinematic_plan, motion_plan,
+    notable_objects, NotableObject, SeenObject,
 };
 use crate::motion::{check_plausible, comfortable_stop, waypoints_text, Waypoints};
 use crate::plan::DrivingPlan;
@@ -70,18 +71,26 @@ pub fn embedded_draft(
 ) -> Draft {
     let (tf, sw) = (cfg.text_frame, &cfg.switches);
     let kin = kinematic_plan(ego, &cfg.embedded);
-    let base = match &recall.experience {
-        Some(e) => blend(
-            &kin,
-            Some(&e.waypoints),
-            cfg.embedded.experience_weight * e.score,
-        ),
-        None => kin,
-    };
     let reacting_to: &[SeenObject] = if sw.chain_of_thought {
         &perception.objects
     } else {
         &[]
+    };
+    // the experience's timing counts only as far as the scene gives a reason for it
+    let base = match &recall.experience {
+        Some(e) => {
+            let remembered = described_objects(&e.description);
+            let gate = gate_experience(
+                ego,
+                (&kin, reacting_to),
+                (&e.waypoints, &remembered),
+                cfg.embedded.experience_weight * e.score,
+                &cfg.embedded,
+            );
+            trace.note(Stage::MotionPlan, gate.reason.as_str());
+            blend_gated(&kin, Some(&e.waypoints), gate.lateral, gate.longitudinal)
+        }
+        None => kin,
     };
     let (planned, leader) = motion_plan(ego, &base, reacting_to, &cfg.embedded);
     let mut plan = if sw.task_plan {
@@ -93,6 +102,8 @@ pub fn embedded_draft(
                 leader.category,
                 num(leader.shortened_by)
             ));
+        } else if let Some(vl) = leader.follows_at {
+            text.push_str(&format!("\n(following a leader at {} m/s)", num(vl)));
         }
         trace.push(TraceStep::new(Stage::TaskPlan, role, text));
         Some(p)

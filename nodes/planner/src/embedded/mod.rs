@@ -58,6 +58,45 @@ pub struct EmbeddedParams {
     pub idm_headway: f64,
     /// IDM: standstill gap, metres.
     pub idm_min_gap: f64,
+    /// Experience gating: the speed change over 3 s (m/s) that the experience makes and
+    /// the current scene gives no reason for, at which the experience's timing has no
+    /// weight left (linear from full weight at 0; 0 switches the gating off).
+    pub experience_speed_mismatch: f64,
+    /// Experience gating: an object not in the path now whose track over 3 s comes this
+    /// close sideways (metres) to the ego's box on the path is a reason to keep the
+    /// experience's braking.
+    pub experience_reason_margin: f64,
+    /// Experience gating: the same for pedestrians and cyclists (who may step out from
+    /// the kerb), metres.
+    pub experience_vulnerable_margin: f64,
+    /// Experience gating: a leader now matches the remembered scene's leader when their
+    /// gaps differ by at most this, metres ...
+    pub experience_leader_gap_tol: f64,
+    /// ... and their speeds against the ego's by at most this, m/s.
+    pub experience_leader_speed_tol: f64,
+    /// Experience gating: keep the braking of an experience whose own scene (its
+    /// description) showed no reason for it either.
+    pub experience_keep_unexplained: bool,
+    /// Experience gating, going forward on a clear way: the experience's sideways move
+    /// at 3 s (against the kinematic path, metres) at which its path shape has no weight
+    /// left (linear from full weight at 0; 0 switches the lateral gating off).
+    pub experience_lateral_mismatch: f64,
+    /// Experience gating: the object that slows the scene blocks the way (and the
+    /// experience's path shape keeps its weight) when it moves slower than this, m/s.
+    pub experience_blocked_speed: f64,
+    /// Following: behind a leader, the desired speed may rise to the leader's speed plus
+    /// this, m/s (the IDM then settles at the leader's speed and a headway gap).
+    pub follow_speed_margin: f64,
+    /// Following: the desired speed rises only behind a leader faster than the ego by
+    /// more than this, m/s (one that pulls away, not one the ego cruises behind).
+    pub follow_min_lead: f64,
+    /// The IDM's desired speed is at least the fastest the ego drove over its 2 s
+    /// history (its cruise speed, up to `follow_max_speed`), so that behind a slower
+    /// leader it settles at the leader's speed instead of braking on below it. Off: on
+    /// `bags/val` it lowers L2 but raises the collision rate (docs/planner.md).
+    pub history_cruise: bool,
+    /// Following: the desired speed behind a leader never exceeds this, m/s.
+    pub follow_max_speed: f64,
 }
 
 impl Default for EmbeddedParams {
@@ -80,6 +119,18 @@ impl Default for EmbeddedParams {
             idm_max_decel: 9.0,
             idm_headway: 1.4,
             idm_min_gap: 3.0,
+            experience_speed_mismatch: 2.0,
+            experience_reason_margin: 1.0,
+            experience_vulnerable_margin: 5.0,
+            experience_leader_gap_tol: 10.0,
+            experience_leader_speed_tol: 2.0,
+            experience_keep_unexplained: true,
+            experience_lateral_mismatch: 1.0,
+            experience_blocked_speed: 2.0,
+            follow_speed_margin: 1.0,
+            follow_min_lead: 0.0,
+            history_cruise: false,
+            follow_max_speed: 20.0,
         }
     }
 }
@@ -373,10 +424,14 @@ pub fn parse_cot(text: &str) -> Result<Vec<(String, u32, f64)>, String> {
     Ok(out)
 }
 
+mod described;
 mod motion;
 mod reasoner;
 #[cfg(test)]
 mod tests;
 
-pub use motion::{blend, kinematic_plan, motion_plan, LeaderNote};
+pub use described::described_objects;
+pub use motion::{
+    blend, blend_gated, gate_experience, kinematic_plan, motion_plan, ExperienceGate, LeaderNote,
+};
 pub use reasoner::EmbeddedReasoner;

@@ -115,3 +115,250 @@ fn tool_json_converts_back_to_base_link() {
         r#"{"x_end":8.0,"x_start":-8.0,"y_end":25.0,"y_start":-8.0}"#
     );
 }
+
+/// A remembered trajectory that starts at `v` and changes speed by `accel` m/s^2 (never
+/// below zero), straight ahead, sideways by `y_end` metres at 3 s (linearly).
+fn experience(v: f64, accel: f64, y_end: f64) -> crate::motion::Waypoints {
+    let (mut x, mut speed) = (0.0, v);
+    std::array::from_fn(|i| {
+        let next = (speed + accel * 0.5).max(0.0);
+        x += 0.25 * (speed + next);
+        speed = next;
+        Vec2::new(x, y_end * (i + 1) as f64 / 6.0)
+    })
+}
+
+fn speed_at_3s(w: &crate::motion::Waypoints) -> f64 {
+    w[5].distance(w[4]) / 0.5
+}
+
+#[test]
+fn a_braking_experience_does_not_brake_the_ego_on_a_free_road() {
+    let p = EmbeddedParams::default();
+    let e = ego(12.0);
+    let kin = kinematic_plan(&e, &p);
+    // the case of issue #16: a braking scene (12 -> ~8.9 m/s) recalled with score 0.95
+    let exp = experience(12.0, -1.05, 0.0);
+    assert!((speed_at_3s(&exp) - 8.9).abs() < 0.3, "{exp:?}");
+    // ungated, the blend brakes the plan
+    let ungated = blend(&kin, Some(&exp), p.experience_weight * 0.95);
+    assert!(ungated[5].x < 34.5, "{ungated:?}");
+    // an oncoming car in the other lane is no reason to brake; the remembered scene
+    // braked for a car stopped in its lane
+    let objects = [car(3, 30.0, 3.5, -10.0)];
+    let remembered = [car(8, 35.0, 0.2, 0.0)];
+    let gate = gate_experience(
+        &e,
+        (&kin, &objects),
+        (&exp, &remembered),
+        p.experience_weight * 0.95,
+        &p,
+    );
+    assert!((gate.weight - 0.475).abs() < 1e-9);
+    assert_eq!(gate.longitudinal, 0.0, "{gate:?}");
+    assert!(gate.scene_dv.abs() < 1e-9, "{gate:?}");
+    assert!(gate.experience_dv < -2.5, "{gate:?}");
+    assert!(gate.reason.contains("free road"), "{}", gate.reason);
+    assert!(
+        gate.reason.contains("brakes more than the scene asks"),
+        "{}",
+        gate.reason
+    );
+    let base = blend_gated(&kin, Some(&exp), gate.lateral, gate.longitudinal);
+    let (w, _) = motion_plan(&e, &base, &objects, &p);
+    assert!((w[5].x - 36.0).abs() < 0.05, "{w:?}");
+    assert!((speed_at_3s(&w) - 12.0).abs() < 0.05, "{w:?}");
+    // deterministic: the same inputs give the same gate, note included
+    assert_eq!(
+        gate,
+        gate_experience(
+            &e,
+            (&kin, &objects),
+            (&exp, &remembered),
+            p.experience_weight * 0.95,
+            &p
+        )
+    );
+    // a remembered scene that showed no reason for its braking either (the road layout,
+    // something hidden) cannot be told apart from this one: its braking is kept
+    let unexplained = gate_experience(&e, (&kin, &objects), (&exp, &[]), 0.475, &p);
+    assert_eq!(unexplained.longitudinal, 0.475, "{unexplained:?}");
+    assert!(
+        unexplained.reason.contains("showed no reason either"),
+        "{}",
+        unexplained.reason
+    );
+    let off = EmbeddedParams {
+        experience_keep_unexplained: false,
+        ..EmbeddedParams::default()
+    };
+    let gated = gate_experience(&e, (&kin, &objects), (&exp, &[]), 0.475, &off);
+    assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
+}
+
+#[test]
+fn a_braking_experience_is_kept_behind_a_leader_like_its_own() {
+    let p = EmbeddedParams::default();
+    let e = ego(10.0);
+    let kin = kinematic_plan(&e, &p);
+    let exp = experience(10.0, -1.5, 0.0);
+    // a leader 25 m ahead at the ego's speed: the IDM alone hardly brakes
+    let now = [car(2, 25.0 + 2.25 + 2.04, 0.0, 10.0)];
+    // the remembered scene had one 22 m ahead at its own speed (then it braked)
+    let like = [car(6, 22.0 + 2.25 + 2.04, 0.1, 10.0)];
+    let kept = gate_experience(&e, (&kin, &now), (&exp, &like), 0.5, &p);
+    assert!(kept.scene_dv > kept.experience_dv + 2.0, "{kept:?}");
+    assert_eq!(kept.longitudinal, 0.5, "{kept:?}");
+    assert!(
+        kept.reason.contains("a leader like its own"),
+        "{}",
+        kept.reason
+    );
+    // one that stood in the remembered lane is another situation
+    let standing = [car(6, 22.0 + 2.25 + 2.04, 0.1, 0.0)];
+    let gated = gate_experience(&e, (&kin, &now), (&exp, &standing), 0.5, &p);
+    assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
+    // and so is one much farther ahead
+    let far = [car(6, 45.0 + 2.25 + 2.04, 0.1, 10.0)];
+    let gated = gate_experience(&e, (&kin, &now), (&exp, &far), 0.5, &p);
+    assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
+}
+
+#[test]
+fn a_pedestrian_at_the_kerb_keeps_a_braking_experience() {
+    let p = EmbeddedParams::default();
+    let e = ego(8.0);
+    let kin = kinematic_plan(&e, &p);
+    let exp = experience(8.0, -2.0, 0.0);
+    let remembered = [car(8, 30.0, 0.0, 0.0)];
+    let mut ped = car(4, 25.0, -4.5, 0.0);
+    ped.category = "pedestrian".into();
+    (ped.length, ped.width) = (0.6, 0.6);
+    let kept = gate_experience(&e, (&kin, &[ped]), (&exp, &remembered), 0.5, &p);
+    assert_eq!(kept.longitudinal, 0.5, "{kept:?}");
+    assert!(
+        kept.reason.contains("pedestrian (id 4) may enter the path"),
+        "{}",
+        kept.reason
+    );
+    // a parked car there is not a reason
+    let parked = car(4, 25.0, -4.5, 0.0);
+    let gated = gate_experience(&e, (&kin, &[parked]), (&exp, &remembered), 0.5, &p);
+    assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
+}
+
+#[test]
+fn a_braking_experience_is_kept_behind_a_braking_leader() {
+    let p = EmbeddedParams::default();
+    let e = ego(12.0);
+    let kin = kinematic_plan(&e, &p);
+    let exp = experience(12.0, -1.05, 0.0);
+    // a car 25 m ahead in the lane, braking from 8 m/s to a stop within 2.5 s
+    let mut leader = car(5, 25.0, 0.0, 8.0);
+    leader.future = (1..=6)
+        .map(|k| {
+            let t = (0.5 * k as f64).min(2.0);
+            Vec2::new(25.0 + 8.0 * t - 2.0 * t * t, 0.0)
+        })
+        .collect();
+    let gate = gate_experience(&e, (&kin, &[leader.clone()]), (&exp, &[]), 0.475, &p);
+    assert!(gate.scene_dv < gate.experience_dv, "{gate:?}");
+    assert_eq!(gate.mismatch, 0.0, "{gate:?}");
+    assert_eq!(gate.longitudinal, 0.475, "{gate:?}");
+    assert!(
+        gate.reason.contains("slowing for car (id 5)"),
+        "{}",
+        gate.reason
+    );
+    assert!(gate.reason.contains("matches the scene"), "{}", gate.reason);
+    // and an accelerating experience behind it drops out of the timing
+    let fast = experience(12.0, 1.0, 0.0);
+    let g2 = gate_experience(&e, (&kin, &[leader]), (&fast, &[]), 0.475, &p);
+    assert_eq!(g2.longitudinal, 0.0, "{g2:?}");
+    assert!(
+        g2.reason.contains("speeds up more than the scene allows"),
+        "{}",
+        g2.reason
+    );
+}
+
+#[test]
+fn a_remembered_lane_change_steers_only_around_what_stands_in_the_way() {
+    let p = EmbeddedParams::default();
+    let e = ego(10.0);
+    let kin = kinematic_plan(&e, &p);
+    let exp = experience(10.0, 0.0, 3.5);
+    // clear lane: the sideways move has no weight
+    let clear = gate_experience(&e, (&kin, &[]), (&exp, &[]), 0.5, &p);
+    assert_eq!(clear.lateral, 0.0, "{clear:?}");
+    let base = blend_gated(&kin, Some(&exp), clear.lateral, clear.longitudinal);
+    assert!(base.iter().all(|q| q.y.abs() < 1e-9), "{base:?}");
+    // a stopped car in the lane ahead: the path shape keeps its weight
+    let blocked = gate_experience(&e, (&kin, &[car(4, 40.0, 0.0, 0.0)]), (&exp, &[]), 0.5, &p);
+    assert_eq!(blocked.lateral, 0.5, "{blocked:?}");
+    assert!(blocked.reason.contains("blocked"), "{}", blocked.reason);
+    let base = blend_gated(&kin, Some(&exp), blocked.lateral, blocked.longitudinal);
+    assert!((base[5].y - 1.75).abs() < 0.05, "{base:?}");
+}
+
+#[test]
+fn gated_blend_with_equal_weights_is_the_plain_blend() {
+    let p = EmbeddedParams::default();
+    let kin = kinematic_plan(&ego(9.0), &p);
+    let exp = experience(9.0, -2.0, 1.0);
+    assert_eq!(
+        blend_gated(&kin, Some(&exp), 0.3, 0.3),
+        blend(&kin, Some(&exp), 0.3)
+    );
+    // timing from the kinematics alone: arc lengths of the kinematic forecast
+    let w = blend_gated(&kin, Some(&exp), 0.3, 0.0);
+    for (a, b) in w.iter().zip(&kin) {
+        assert!((a.distance(Vec2::default()) - b.x).abs() < 0.2, "{w:?}");
+    }
+}
+
+#[test]
+fn following_a_faster_leader_converges_to_its_speed_and_gap() {
+    let p = EmbeddedParams::default();
+    // the case of issue #16: after a cut-in the ego is at 4.5 m/s, the car 12 m ahead
+    // pulls away at 7 m/s
+    let e = ego(4.5);
+    let base = kinematic_plan(&e, &p);
+    let leader = car(2, 12.0 + 2.25 + 2.04, 0.0, 7.0);
+    let (w, note) = motion_plan(&e, &base, std::slice::from_ref(&leader), &p);
+    assert_eq!(note.follows_at.map(|v| (v * 100.0).round()), Some(700.0));
+    let v3 = speed_at_3s(&w);
+    // speeds up towards the leader's speed, never past it by more than the margin,
+    // and never closer than the IDM's gap
+    assert!(v3 > 6.0 && v3 <= 7.0 + p.follow_speed_margin, "{w:?}");
+    assert!(w[5].x > base[5].x + 3.0, "{w:?}");
+    assert!(w.windows(2).all(|s| s[1].x > s[0].x));
+    for (k, q) in w.iter().enumerate() {
+        let lead_rear = leader.at(0.5 * (k + 1) as f64).x - 2.25;
+        assert!(lead_rear - (q.x + 2.04) >= p.idm_min_gap, "step {k}: {w:?}");
+    }
+    // rolled out for long, the IDM settles at the leader's speed behind it
+    let mut ego_v: f64 = 4.5;
+    let mut gap: f64 = 12.0;
+    for _ in 0..20 {
+        let e = ego(ego_v);
+        let b = kinematic_plan(&e, &p);
+        let l = car(2, gap + 2.25 + 2.04, 0.0, 7.0);
+        let (w, _) = motion_plan(&e, &b, &[l], &p);
+        // advance one step (0.5 s)
+        gap += 7.0 * 0.5 - w[0].x;
+        ego_v = (w[1].x - w[0].x) / 0.5;
+    }
+    assert!((ego_v - 7.0).abs() < 0.3, "{ego_v}");
+    let headway_gap = p.idm_min_gap + 7.0 * p.idm_headway;
+    assert!(gap >= headway_gap - 0.5 && gap < 2.5 * headway_gap, "{gap}");
+    // a slower leader still holds the ego behind it (no speeding up)
+    let (w, note) = motion_plan(
+        &ego(10.0),
+        &kinematic_plan(&ego(10.0), &p),
+        &[car(3, 20.0, 0.0, 4.0)],
+        &p,
+    );
+    assert_eq!(note.follows_at, None);
+    assert!(speed_at_3s(&w) < 10.0, "{w:?}");
+}
