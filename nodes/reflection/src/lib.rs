@@ -119,6 +119,12 @@ pub struct ReflectionParams {
     /// Coupled: when the optimised plan still collides, re-solve from it this many times
     /// more, the repulsion weight multiplied by `retry_factor` each time.
     pub retries: usize,
+    /// Coupled: the gap ahead the optimisation aims for, metres: it re-solves (up to
+    /// `retries`) while the result is flagged by the collision check with the ego box
+    /// reaching this much further forward, so a plan does not stop a hair behind where the
+    /// forecast puts the car ahead (which may brake harder than forecast). The plan is
+    /// still judged by the check itself; 0 aims for that alone.
+    pub clearance_m: f64,
     /// Coupled: factor on the repulsion weight per retry.
     pub retry_factor: f64,
     /// Geometry of the collision check (ego box, thresholds, `waypoint_dt`); its
@@ -143,6 +149,7 @@ impl Default for ReflectionParams {
             drivable_weight: 0.0,
             drivable_radius_m: 2.0,
             retries: 3,
+            clearance_m: 4.0,
             retry_factor: 3.0,
             sigma: 1.265,
             alpha: 7.89,
@@ -215,7 +222,7 @@ impl ReflectionParams {
                 "in [-1000, 1000] m",
             ),
         ];
-        let coupled: [(&'static str, f64, f64, f64, &'static str); 13] = [
+        let coupled: [(&'static str, f64, f64, f64, &'static str); 14] = [
             ("track_along", self.track_along, 1e-6, 1e6, "in [1e-6, 1e6]"),
             ("track_ahead", self.track_ahead, 1e-6, 1e6, "in [1e-6, 1e6]"),
             (
@@ -265,6 +272,7 @@ impl ReflectionParams {
             ),
             ("retry_factor", self.retry_factor, 1.0, 1e3, "in [1, 1000]"),
             ("retries", self.retries as f64, 0.0, 10.0, "in 0..=10"),
+            ("clearance_m", self.clearance_m, 0.0, 10.0, "in [0, 10] m"),
         ];
         for (name, v, lo, hi, want) in ranges.into_iter().chain(coupled) {
             if !(lo..=hi).contains(&v) {
@@ -638,6 +646,12 @@ fn coupled(
     why: String,
 ) -> ReflectionOutcome {
     let check = params.check_params();
+    // what the stages aim for: clear with a gap of `clearance_m` ahead of the ego box
+    let aim = CollisionParams {
+        ego_length: check.ego_length + params.clearance_m,
+        ego_centre_forward_offset: check.ego_centre_forward_offset + params.clearance_m / 2.0,
+        ..check.clone()
+    };
     let mut objective = Coupled::new(frame, planned, start_speed, params);
     let cells = objective.obstacle_count();
     if cells == 0 {
@@ -695,9 +709,17 @@ fn coupled(
             break;
         }
         x = r.point;
-        waypoints = x.map(|p| Vec2::new(p.x, p.y));
-        steps_after = flagged(&check_collision(frame, &waypoints, &check));
-        if steps_after.is_empty() {
+        let candidate = x.map(|p| Vec2::new(p.x, p.y));
+        let steps = flagged(&check_collision(frame, &candidate, &check));
+        // a later stage that pushes a clear plan into a collision does not replace it
+        if !(steps_after.is_empty() && !steps.is_empty() && stage > 0) {
+            waypoints = candidate;
+            steps_after = steps;
+        }
+        if steps_after.is_empty()
+            && (params.clearance_m <= 0.0
+                || flagged(&check_collision(frame, &waypoints, &aim)).is_empty())
+        {
             break;
         }
     }

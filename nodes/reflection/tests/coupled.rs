@@ -290,8 +290,9 @@ fn serde_names_and_validation_of_the_new_parameters() {
     assert!(serde_json::from_str::<ReflectionParams>(r#"{"cost": "ipopt"}"#).is_err());
     assert_eq!(ReflectionParams::default().cost.as_str(), "coupled");
     type Setter = fn(&mut ReflectionParams);
-    let bad: [(&str, Setter); 14] = [
+    let bad: [(&str, Setter); 15] = [
         ("track_along", |p| p.track_along = 0.0),
+        ("clearance_m", |p| p.clearance_m = -0.5),
         ("track_ahead", |p| p.track_ahead = -1.0),
         ("track_lateral", |p| p.track_lateral = f64::NAN),
         ("accel_weight", |p| p.accel_weight = -1.0),

@@ -8,16 +8,69 @@
 //! LIMITS_JSON='{"max_accel": 12.0}' cargo run -p agent_driver_replay --example val_variants -- \
 //!     bags/val bags/train [bags/train_extra]
 //! ```
+//!
+//! With `NAIVE=1` the proposals are an LLM's naive plan (straight ahead at the current
+//! speed, the embedded reasoner's perception), and the ground-truth collisions of the
+//! published plans on the keyframes where the proposal was flagged (the perception saw the
+//! obstacle) are compared with the embedded reasoner's on the same keyframes.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use agent_driver_eval::scenario::load_scenario;
 use agent_driver_eval::{aggregate, score_plans};
+use agent_driver_planner::access::BoxFuture;
 use agent_driver_planner::chain::ChainConfig;
-use agent_driver_replay::ablate::{plan_keyframes, plan_set, setup};
+use agent_driver_planner::chain::{
+    EmbeddedReasoner, FrameOutcome, Perception, PerceptionRequest, Proposal, ProposalRequest,
+    Reasoner, Source, ToolCaller, Trace,
+};
+use agent_driver_replay::ablate::{plan_keyframes, plan_one_with, plan_set, runtime, setup};
 use agent_driver_replay::read_bag;
+use agent_driver_tools::frame::Vec2;
+use agent_driver_tools::textframe::TextFrame;
+use agent_driver_tools::Frame;
 use anyhow::{bail, Context, Result};
+
+/// Straight ahead at the ego's speed, whatever is in the way; perceives as the embedded
+/// reasoner does.
+struct Naive;
+
+impl Reasoner for Naive {
+    fn name(&self) -> &'static str {
+        "naive"
+    }
+    fn perceive<'a, 'c: 'a>(
+        &'a self,
+        request: PerceptionRequest<'a>,
+        caller: &'a mut ToolCaller<'c>,
+        trace: &'a mut Trace,
+    ) -> BoxFuture<'a, Perception> {
+        EmbeddedReasoner.perceive(request, caller, trace)
+    }
+    fn perceive_without_tools(
+        &self,
+        frame: &Frame,
+        tf: TextFrame,
+        trace: &mut Trace,
+    ) -> Perception {
+        EmbeddedReasoner.perceive_without_tools(frame, tf, trace)
+    }
+    fn propose<'a>(
+        &'a self,
+        request: ProposalRequest<'a>,
+        _trace: &'a mut Trace,
+    ) -> BoxFuture<'a, Proposal> {
+        let v = request.ego.speed();
+        Box::pin(async move {
+            Proposal {
+                waypoints: std::array::from_fn(|i| Vec2::new(v * 0.5 * (i + 1) as f64, 0.0)),
+                source: Source::Llm,
+                plan: None,
+            }
+        })
+    }
+}
 
 /// `base` with the fields of the JSON object in environment variable `var` replaced.
 fn overridden<T: serde::Serialize + serde::de::DeserializeOwned>(base: &T, var: &str) -> Result<T> {
@@ -49,7 +102,17 @@ fn main() -> Result<()> {
     let setup = setup(&train, Path::new("params/commonsense"))?;
     let keyframes = read_bag(bag)?;
     let scenario = load_scenario(bag)?;
-    let outcomes = plan_keyframes(&keyframes.frames, &setup, &cfg)?;
+    let embedded = plan_keyframes(&keyframes.frames, &setup, &cfg)?;
+    let outcomes: Vec<FrameOutcome> = if std::env::var("NAIVE").is_ok() {
+        let rt = runtime()?;
+        keyframes
+            .frames
+            .iter()
+            .map(|f| plan_one_with(&rt, f, &setup, &cfg, &Naive))
+            .collect()
+    } else {
+        embedded.clone()
+    };
     let plans = plan_set(&keyframes.frames, &outcomes);
     let run = score_plans(&scenario.frames, "full", &plans, true)?;
     let m = aggregate(&run.frames)?;
@@ -57,6 +120,26 @@ fn main() -> Result<()> {
         "ST-P3 L2 avg {:.3} coll avg {:.3} %  UniAD L2 avg {:.3} coll avg {:.3} %",
         m.stp3.l2[3], m.stp3.collision_percent[3], m.uniad.l2[3], m.uniad.collision_percent[3]
     );
+    let embedded_run = score_plans(
+        &scenario.frames,
+        "embedded",
+        &plan_set(&keyframes.frames, &embedded),
+        true,
+    )?;
+    let gt: BTreeMap<i64, bool> = embedded_run
+        .frames
+        .iter()
+        .map(|f| (f.stamp_ns, f.stp3.plan.iter().any(|c| *c)))
+        .collect();
+    let (mut seen, mut ours, mut theirs) = (0, 0, 0);
+    for (f, o) in run.frames.iter().zip(&outcomes) {
+        if o.collided_before {
+            seen += 1;
+            ours += usize::from(f.stp3.plan.iter().any(|c| *c));
+            theirs += usize::from(gt.get(&f.stamp_ns).copied().unwrap_or(false));
+        }
+    }
+    println!("flagged proposals {seen}: ground-truth collisions {ours} (published) vs {theirs} (embedded reasoner)");
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for o in &outcomes {
         *counts

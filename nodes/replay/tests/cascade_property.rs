@@ -13,7 +13,7 @@ use agent_driver_planner::chain::{
     FrameOutcome, Perception, PerceptionRequest, Proposal, ProposalRequest, Reasoner,
     SafetyOutcome, Services, Source, ToolCaller, Trace,
 };
-use agent_driver_planner::motion::{check_plausible, Waypoints};
+use agent_driver_planner::motion::{check_plausible, comfortable_stop, Waypoints};
 use agent_driver_planner::reflect::colliding_steps;
 use agent_driver_planner::safety::SafetyFallback;
 use agent_driver_replay::ScenarioKeyframe;
@@ -181,7 +181,10 @@ proptest! {
                 });
                 let all = all.expect("every candidate listed");
                 prop_assert!(all.iter().all(|c| !c.is_clear()), "{}", out.reason());
-                prop_assert!(all.iter().any(|c| c.kind == CandidateKind::EmergencyStop));
+                // the emergency stop was checked (as itself, or as an earlier candidate
+                // with the same waypoints, e.g. standing still)
+                let emergency = comfortable_stop(speed, cfg.limits.emergency_decel);
+                prop_assert!(all.iter().any(|c| c.waypoints == emergency), "{}", out.reason());
                 // one a vehicle can follow is preferred to one it cannot
                 let feasible = check_plausible(&out.waypoints, speed, &cfg.limits.emergency());
                 if all.iter().any(|c| c.infeasible.is_none()) {
