@@ -39,6 +39,9 @@ planner:
       max_jerk: 10.0              # comfort band, m/s^3
       emergency_decel: 8.0        # m/s^2, the emergency stop only
       max_lateral_jump: 2.5
+    reflection:
+      cost: coupled               # coupled | reference (the paper's UniAD cost, each waypoint on its own)
+      clearance_m: 4.0            # coupled: gap ahead the optimisation aims for, m
     embedded:
       experience_weight: 0.5      # weight of the retrieved path at score 1
       idm_headway: 1.4            # IDM time headway behind a leader, s

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::embedded::EmbeddedParams;
 use crate::motion::MotionLimits;
 use crate::prompts::{OpenAiSettings, ToolProtocol};
-use crate::reflect::ReflectionParams;
+use crate::reflect::{ReflectionCost, ReflectionParams};
 
 /// Which stages run (the paper's ablations). The ego prompt, the motion plan and the
 /// fallback always run.
@@ -120,6 +120,8 @@ pub struct PlannerParams {
     pub fallback: FallbackParams,
     /// Plausibility limits of a motion plan.
     pub limits: LimitParams,
+    /// Self-reflection.
+    pub reflection: ReflectionNodeParams,
     /// The embedded reasoner.
     pub embedded: EmbeddedNodeParams,
     /// The openai reasoner.
@@ -206,6 +208,22 @@ pub struct LimitParams {
     pub max_lateral_jump: f64,
 }
 
+/// `reflection.*`: the node-settable part of [`ReflectionParams`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReflectionNodeParams {
+    /// [`ReflectionParams::cost`]: `coupled` or `reference`.
+    pub cost: String,
+    /// [`ReflectionParams::clearance_m`].
+    pub clearance_m: f64,
+}
+
+impl Default for ReflectionNodeParams {
+    fn default() -> Self {
+        PlannerParams::default().reflection
+    }
+}
+
 /// `embedded.*`: the node-settable part of [`EmbeddedParams`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -246,6 +264,7 @@ impl Default for PlannerParams {
         let d = StageDeadlines::default();
         let limits = MotionLimits::default();
         let embedded = EmbeddedParams::default();
+        let reflection = ReflectionParams::default();
         let openai = OpenAiSettings::default();
         PlannerParams {
             reasoner: "embedded".into(),
@@ -281,6 +300,10 @@ impl Default for PlannerParams {
                 max_jerk: limits.max_jerk,
                 emergency_decel: limits.emergency_decel,
                 max_lateral_jump: limits.max_lateral_jump,
+            },
+            reflection: ReflectionNodeParams {
+                cost: reflection.cost.as_str().into(),
+                clearance_m: reflection.clearance_m,
             },
             embedded: EmbeddedNodeParams {
                 experience_weight: embedded.experience_weight,
@@ -396,7 +419,15 @@ impl PlannerParams {
                 follow_max_speed: self.embedded.follow_max_speed,
                 ..EmbeddedParams::default()
             },
-            reflection: ReflectionParams::default(),
+            reflection: ReflectionParams {
+                cost: if self.reflection.cost == "reference" {
+                    ReflectionCost::Reference
+                } else {
+                    ReflectionCost::Coupled
+                },
+                clearance_m: self.reflection.clearance_m,
+                ..ReflectionParams::default()
+            },
             top_k: self.memory.top_k,
             rerank: self.memory.rerank,
             stop_decel: self.fallback.stop_decel,
@@ -440,6 +471,9 @@ impl agent_driver_params::NodeParams for PlannerParams {
             doc("limits.max_accel", "comfort band: a plan changing speed faster than this (braking or accelerating) is implausible, m/s^2").range_f64(0.5, 20.0),
             doc("limits.max_jerk", "comfort band: a plan changing its acceleration faster than this is implausible, m/s^3").range_f64(0.5, 100.0),
             doc("limits.emergency_decel", "the hardest braking, allowed to the emergency stop only (and the least a reply must meet to parse), m/s^2").range_f64(1.0, 20.0),
+            doc("reflection.cost", "self-reflection's optimiser: coupled (the whole trajectory, with acceleration, jerk and no-reversal terms) or reference (the paper's UniAD cost, each waypoint on its own)")
+                .one_of(&["coupled", "reference"]),
+            doc("reflection.clearance_m", "coupled: the gap ahead (m) the optimisation aims for beyond what the collision check asks").range_f64(0.0, 10.0),
             doc("limits.max_lateral_jump", "a motion plan jumping sideways more than this in one step is rejected, m").range_f64(0.1, 20.0),
             doc("embedded.experience_weight", "weight of the retrieved path at score 1").range_f64(0.0, 1.0),
             doc("embedded.idm_headway", "IDM time headway behind a leader, s").range_f64(0.1, 5.0),
