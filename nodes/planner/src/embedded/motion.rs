@@ -425,9 +425,7 @@ pub fn motion_plan(
         .map(|w| w[0].distance(w[1]) / DT)
         .fold(0.0_f64, f64::max)
         .min(p.follow_max_speed);
-    if p.history_cruise && cruise > v_des && !objects.is_empty() {
-        v_des = cruise;
-    }
+    let early_cruise = cruise;
     let hl = p.ego_length / 2.0;
     // Following: behind the nearest object in the path now, when it pulls away (faster
     // than the ego by `follow_min_lead`) and is farther than the headway gap at the ego's speed (so the ego
@@ -439,6 +437,11 @@ pub fn motion_plan(
     let nearest_ahead = leader_ahead(&path, objects, p);
     let mut follows_at = None;
     let room = p.idm_min_gap + ego.speed() * p.idm_headway;
+    // the cruise speed only while the leader (if any) is beyond the headway gap: closer,
+    // e.g. after a cut-in, the ego's own speed stays the desired one
+    if p.history_cruise && early_cruise > v_des && nearest_ahead.is_none_or(|(gap, _)| gap > room) {
+        v_des = early_cruise;
+    }
     if let Some((_, vl)) =
         nearest_ahead.filter(|(gap, vl)| *vl > ego.speed() + p.follow_min_lead && *gap > room)
     {
