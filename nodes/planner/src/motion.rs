@@ -51,6 +51,24 @@ impl Default for MotionLimits {
 }
 
 impl MotionLimits {
+    /// The limits in words, for the trace: what "plausible" meant for this frame.
+    ///
+    /// ```
+    /// let t = agent_driver_planner::motion::MotionLimits::default().describe();
+    /// assert!(t.contains("|accel| <= 4.0 m/s^2") && t.contains("emergency stop <= 8.0 m/s^2"));
+    /// ```
+    pub fn describe(&self) -> String {
+        format!(
+            "speed <= {:.1} m/s, |accel| <= {:.1} m/s^2, |jerk| <= {:.1} m/s^3, sideways <= {:.2} m a step, <= {:.2} m behind; emergency stop <= {:.1} m/s^2",
+            self.max_speed,
+            self.max_accel,
+            self.max_jerk,
+            self.max_lateral_jump,
+            self.max_reverse,
+            self.emergency_decel
+        )
+    }
+
     /// The limits of the emergency stop, and of what a plan must at least meet to be a
     /// plan at all (the parser's): braking up to `emergency_decel`, no comfort bound on
     /// jerk. Never looser than the comfort band.

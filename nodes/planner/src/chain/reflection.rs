@@ -134,6 +134,14 @@ fn reflect_and_choose(
     let published = &safe.published;
     let collided_before = !safe.candidates[0].colliding.is_empty();
     let collided_after = !published.colliding.is_empty();
+    trace.note(
+        Stage::Reflection,
+        format!(
+            "checked against: the collision check (margin {:.1} m) and the limits {}",
+            cfg.reflection.margin_m,
+            cfg.limits.describe()
+        ),
+    );
     match reflection_note {
         Some((detail, ok)) => trace.push(TraceStep::note(Stage::Reflection, detail).ok(ok)),
         None => trace.push(
