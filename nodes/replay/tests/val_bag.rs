@@ -69,7 +69,8 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
                 Degradation::Safety(SafetyFallback {
                     why: ReflectionVerdict::Rejected(_)
                         | ReflectionVerdict::StillCollides(_)
-                        | ReflectionVerdict::Clear,
+                        | ReflectionVerdict::Clear
+                        | ReflectionVerdict::NotCleared(_),
                     ..
                 })
             )),

@@ -124,6 +124,15 @@ pub fn embedded_draft(
     );
     let (waypoints, source) = match plausible {
         Ok(()) => (planned, Source::Embedded),
+        // the safety cascade judges it (its path braked within the comfort band comes
+        // before any stop): a comfortable stop here would throw the path away
+        Err(e) if sw.reflection => {
+            trace.note(
+                Stage::MotionPlan,
+                format!("the embedded plan is implausible ({e}): the safety cascade replaces it"),
+            );
+            (planned, Source::Embedded)
+        }
         Err(e) => {
             trace.degrade(Degradation::EmbeddedPlanImplausible(e));
             let stop = comfortable_stop(ego.speed(), cfg.stop_decel);

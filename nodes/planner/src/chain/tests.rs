@@ -198,28 +198,51 @@ async fn switching_stages_off_is_recorded_and_changes_the_plan() {
 }
 
 #[tokio::test]
-async fn an_implausible_plan_becomes_a_comfortable_stop() {
+async fn an_implausible_embedded_plan_goes_to_the_cascade_and_without_reflection_stops() {
     let frame = Frame::default();
     let mut cfg = ChainConfig::default();
     cfg.limits.max_speed = 5.0; // the ego's 10 m/s is now implausible
     let out = run_local(&frame, &cfg, 10.0).await;
-    assert_eq!(out.source, Source::Fallback);
-    // nothing at 10 m/s is plausible under a 5 m/s limit: the cascade says so
+    // nothing at 10 m/s is plausible under a 5 m/s limit: the cascade checked every
+    // candidate and says so; the least bad is the embedded plan itself
     assert!(
         matches!(
             &out.trace.degradations[..],
-            [
-                Degradation::EmbeddedPlanImplausible(_),
-                Degradation::Safety(SafetyFallback {
-                    all_flagged: Some(_),
-                    ..
-                })
-            ]
+            [Degradation::Safety(SafetyFallback {
+                all_flagged: Some(_),
+                ..
+            })]
         ),
         "{}",
         out.reason()
     );
     assert_eq!(out.safety, SafetyOutcome::AllFlagged);
+    let reason = out.reason();
+    for name in [
+        "embedded plan: implausible",
+        "braking profile: implausible",
+        "comfortable stop: implausible",
+        "emergency stop: implausible",
+    ] {
+        assert!(reason.contains(name), "{name}: {reason}");
+    }
+    assert!(out.steps().iter().any(|s| s
+        .text
+        .starts_with("the embedded plan is implausible (step 1 implies")));
+    // with self-reflection off nothing else is checked: the draft itself becomes the
+    // comfortable stop, as before the cascade
+    cfg.switches.reflection = false;
+    let out = run_local(&frame, &cfg, 10.0).await;
+    assert_eq!(out.source, Source::Fallback);
+    assert!(
+        matches!(
+            &out.trace.degradations[..],
+            [Degradation::EmbeddedPlanImplausible(_)]
+        ),
+        "{}",
+        out.reason()
+    );
+    assert_eq!(out.safety, SafetyOutcome::Unchecked);
     assert!(
         out.reason().contains("comfortable stop"),
         "{}",
