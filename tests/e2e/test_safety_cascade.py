@@ -11,8 +11,7 @@ published waypoints re-checked here with an independent kinematic check:
 - at least 90 % of the flagged proposals are turned into clear plans by self-reflection
   itself (`safety_candidate == "reflected"`), before the later candidates;
 - among the keyframes whose obstacle the perception saw (the naive proposal flagged),
-  the published plans collide with the ground truth less often than the proposals would;
-  the embedded reasoner's count on the same keyframes (its own demo run) is printed.
+  the published plans collide with the ground truth less often than the proposals would.
 The cascade's outcome counts are printed (`-s`).
 """
 
@@ -48,15 +47,14 @@ def naive_script() -> dict:
     }
 
 
-def demo(bag: str, out: Path, domain_id: int, server=None) -> None:
+def demo(bag: str, out: Path, domain_id: int, server) -> None:
     cmd = [
         str(BIN / "agent_driver"), "demo", "--bin-dir", str(BIN), "--params-dir", str(REPO / "params"),
         "--bag", str(REPO / "bags" / bag), "--out", str(out), "--domain-id", str(domain_id),
         "--lockstep-timeout", "30",
+        "--reasoner", "openai", "--llm-base-url", server.base_url, "--llm-model", "scripted",
+        "-p", "planner:llm.max_retries:=0",
     ]
-    if server is not None:
-        cmd += ["--reasoner", "openai", "--llm-base-url", server.base_url, "--llm-model", "scripted",
-                "-p", "planner:llm.max_retries:=0"]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, f"demo {bag} failed\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
 
@@ -104,11 +102,9 @@ def runs(tmp_path_factory):
     try:
         got = {}
         for k, bag in enumerate(BAGS):
-            naive, embedded = tmp / f"naive-{bag}", tmp / f"embedded-{bag}"
+            naive = tmp / f"naive-{bag}"
             demo(bag, naive, 84 + k, server)
-            demo(bag, embedded, 86 + k)
-            got[bag] = (plans(naive), gt_collides(naive), gt_collides(embedded),
-                        gt_collides(naive, "constant_velocity"))
+            got[bag] = (plans(naive), gt_collides(naive), gt_collides(naive, "constant_velocity"))
         return got
     finally:
         server.stop()
@@ -116,7 +112,7 @@ def runs(tmp_path_factory):
 
 def test_naive_plans_are_never_published_flagged_and_reflection_clears_them(runs) -> None:
     flagged_total = reflected_total = 0
-    for bag, (published, _, _, _) in runs.items():
+    for bag, (published, _, _) in runs.items():
         outcomes = collections.Counter((p.safety_candidate, p.safety_outcome) for p in published.values())
         flagged = [p for p in published.values() if p.collision_before_reflection]
         reflected = [p for p in flagged if p.safety_candidate == "reflected"]
@@ -155,13 +151,13 @@ def test_where_perception_saw_the_obstacle_the_cascade_cuts_ground_truth_collisi
     """Among the keyframes whose obstacle the perception saw (the naive proposal flagged),
     the published plans collide with the ground truth less often than the naive proposals
     themselves would (the `constant_velocity` baseline of the same demo is that plan).
-    The embedded reasoner's count on the same keyframes is printed beside: the issue asks
-    for no more than it, which reflection does not reach yet (docs/benchmarks.md)."""
+    Against the embedded reasoner on the same keyframes (which the issue asks not to
+    exceed, and which reflection does not reach yet): docs/benchmarks.md, measured with
+    `nodes/replay/examples/val_variants.rs` (NAIVE=1)."""
     totals = collections.Counter()
-    for bag, (published, naive_gt, embedded_gt, proposal_gt) in runs.items():
+    for bag, (published, naive_gt, proposal_gt) in runs.items():
         seen = [s for s, p in published.items() if p.collision_before_reflection]
-        row = {"published": sum(naive_gt[s] for s in seen), "proposed": sum(proposal_gt[s] for s in seen),
-               "embedded": sum(embedded_gt[s] for s in seen)}
+        row = {"published": sum(naive_gt[s] for s in seen), "proposed": sum(proposal_gt[s] for s in seen)}
         print(f"{bag}: {len(seen)} keyframes with the obstacle seen: ground-truth collisions {row}")
         totals.update(row)
     assert totals["published"] < totals["proposed"], dict(totals)
