@@ -67,7 +67,7 @@ pub struct EmbeddedParams {
     /// experience's braking.
     pub experience_reason_margin: f64,
     /// Experience gating: the same for pedestrians and cyclists (who may step out from
-    /// the kerb), metres.
+    /// the kerb) and standing vehicles (which may hide one), metres.
     pub experience_vulnerable_margin: f64,
     /// Experience gating: a leader now matches the remembered scene's leader when their
     /// gaps differ by at most this, metres ...

@@ -132,15 +132,20 @@ fn entering_path<'o>(
     let path = Path::new(base);
     let reach = path.length() + p.look_ahead_min;
     let half = p.ego_width / 2.0;
-    let off = |q: Vec2| (q.y - path.lateral_at(q.x)).abs();
+    // sideways from the path, or from straight ahead (the kinematic path bends with a
+    // yaw rate that may be noise: a car closing in on the lane must count either way)
+    let off = |q: Vec2| (q.y - path.lateral_at(q.x)).abs().min(q.y.abs());
     objects
         .iter()
         .filter(|o| {
             let (hwo, _) = extents(o);
             let now = o.at(0.0);
-            let in_path_now = now.x > 0.0 && off(now) <= half + p.path_margin + hwo;
-            // people on foot or on two wheels can step out where a car could not
-            let margin = if is_vulnerable(&o.category) {
+            let in_path_now =
+                now.x > 0.0 && (now.y - path.lateral_at(now.x)).abs() <= half + p.path_margin + hwo;
+            // people on foot or on two wheels can step out where a car could not, and a
+            // car standing at the kerb can hide one
+            let standing = o.at(0.0).distance(o.at(0.5)) / 0.5 < p.experience_blocked_speed;
+            let margin = if is_vulnerable(&o.category) || standing {
                 margin.max(p.experience_vulnerable_margin)
             } else {
                 margin
@@ -425,22 +430,21 @@ pub fn motion_plan(
         .map(|w| w[0].distance(w[1]) / DT)
         .fold(0.0_f64, f64::max)
         .min(p.follow_max_speed);
-    let early_cruise = cruise;
     let hl = p.ego_length / 2.0;
     // Following: behind the nearest object in the path now, when it pulls away (faster
-    // than the ego by `follow_min_lead`) and is farther than the headway gap at the ego's speed (so the ego
-    // does not close up on a leader that may brake), the desired speed may rise to a
-    // little above the leader's (as a driver who would go faster than the queue), so the
-    // IDM settles at the leader's speed and a gap of at least the headway instead of
-    // staying at the ego's own (lower) speed; the IDM's interaction term still decides
-    // how close it gets.
+    // than the ego by `follow_min_lead`) and is farther than the headway gap at the
+    // ego's speed (so the ego does not close up on a leader that may brake), the desired
+    // speed may rise to a little above the leader's (as a driver who would go faster
+    // than the queue), so the IDM settles at the leader's speed and a gap of at least
+    // the headway instead of staying at the ego's own (lower) speed; the IDM's
+    // interaction term still decides how close it gets.
     let nearest_ahead = leader_ahead(&path, objects, p);
     let mut follows_at = None;
     let room = p.idm_min_gap + ego.speed() * p.idm_headway;
     // the cruise speed only while the leader (if any) is beyond the headway gap: closer,
     // e.g. after a cut-in, the ego's own speed stays the desired one
-    if p.history_cruise && early_cruise > v_des && nearest_ahead.is_none_or(|(gap, _)| gap > room) {
-        v_des = early_cruise;
+    if p.history_cruise && cruise > v_des && nearest_ahead.is_none_or(|(gap, _)| gap > room) {
+        v_des = cruise;
     }
     if let Some((_, vl)) =
         nearest_ahead.filter(|(gap, vl)| *vl > ego.speed() + p.follow_min_lead && *gap > room)

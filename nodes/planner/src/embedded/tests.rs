@@ -225,7 +225,7 @@ fn a_braking_experience_is_kept_behind_a_leader_like_its_own() {
 }
 
 #[test]
-fn a_pedestrian_at_the_kerb_keeps_a_braking_experience() {
+fn a_pedestrian_or_a_parked_car_at_the_kerb_keeps_a_braking_experience() {
     let p = EmbeddedParams::default();
     let e = ego(8.0);
     let kin = kinematic_plan(&e, &p);
@@ -241,9 +241,18 @@ fn a_pedestrian_at_the_kerb_keeps_a_braking_experience() {
         "{}",
         kept.reason
     );
-    // a parked car there is not a reason
-    let parked = car(4, 25.0, -4.5, 0.0);
-    let gated = gate_experience(&e, (&kin, &[parked]), (&exp, &remembered), 0.5, &p);
+    // a car parked there may hide one: a reason too
+    let parked = car(5, 25.0, -4.5, 0.0);
+    let kept = gate_experience(&e, (&kin, &[parked]), (&exp, &remembered), 0.5, &p);
+    assert_eq!(kept.longitudinal, 0.5, "{kept:?}");
+    // a car driving along the next lane is not
+    let driving = car(5, 25.0, -4.5, 8.0);
+    let gated = gate_experience(&e, (&kin, &[driving]), (&exp, &remembered), 0.5, &p);
+    assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
+    // nor a pedestrian far off the road
+    let mut far = car(6, 25.0, -12.0, 0.0);
+    far.category = "pedestrian".into();
+    let gated = gate_experience(&e, (&kin, &[far]), (&exp, &remembered), 0.5, &p);
     assert_eq!(gated.longitudinal, 0.0, "{gated:?}");
 }
 
