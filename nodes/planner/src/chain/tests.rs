@@ -90,8 +90,20 @@ async fn run_local(frame: &Frame, cfg: &ChainConfig, v: f64) -> FrameOutcome {
 #[tokio::test]
 async fn the_chain_slows_for_a_stopped_car_and_records_every_stage() {
     let frame = frame_with_stopped_car(22.0);
-    let out = run_local(&frame, &ChainConfig::default(), 10.0).await;
-    assert!(out.trace.degradations.is_empty(), "{}", out.reason());
+    let cfg = ChainConfig::default();
+    let out = run_local(&frame, &cfg, 10.0).await;
+    // the IDM brakes harder than the comfort band here; the cascade brakes its path
+    // within it and that is clear
+    assert!(
+        out.trace
+            .degradations
+            .iter()
+            .all(|d| matches!(d, Degradation::Safety(_))),
+        "{}",
+        out.reason()
+    );
+    assert!(!out.collided_after && !published_collides(&out, &frame, &cfg));
+    assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
     assert!(
         out.waypoints[5].x < 22.0 - 2.25 - 2.04,
         "{:?}",
@@ -130,15 +142,22 @@ async fn a_dead_tool_service_falls_back_in_process_and_says_so() {
     };
     let out = run(&frame, &Dead, Some(&local), &ChainConfig::default(), 10.0).await;
     assert_eq!(
-        out.trace.degradations,
-        vec![Degradation::ToolServiceFailed {
+        out.trace.degradations[..1],
+        [Degradation::ToolServiceFailed {
             why: "/agent_driver/call_tool: no server available".into(),
             fallback: Some("in-process tool library".into()),
         }]
     );
-    assert_eq!(
-        out.reason(),
-        "tools: /agent_driver/call_tool: no server available; used in-process tool library"
+    // besides, at most the safety cascade's replacement of the hard-braking plan
+    assert!(out.trace.degradations[1..]
+        .iter()
+        .all(|d| matches!(d, Degradation::Safety(_))));
+    assert!(
+        out.reason().starts_with(
+            "tools: /agent_driver/call_tool: no server available; used in-process tool library"
+        ),
+        "{}",
+        out.reason()
     );
     assert_eq!(out.notable.len(), 1);
     // without a fallback the perception is empty and the plan runs on
@@ -381,19 +400,22 @@ async fn when_every_candidate_is_flagged_the_least_bad_is_still_published() {
         "{reason}"
     );
     // the least bad is one of the candidates, plausible, and named in the reason
-    let stop = comfortable_stop(10.0, cfg.stop_decel);
-    let named = if out.waypoints == stop {
-        "a comfortable stop ("
-    } else if out.waypoints == out.before_reflection {
-        "the embedded plan ("
-    } else {
-        "the reflected plan ("
-    };
-    assert!(
-        reason.contains(&format!("published the least bad: {named}")),
-        "{named}: {reason}"
+    let named = format!(
+        "published the least bad: {} (",
+        if published.kind == CandidateKind::ComfortableStop
+            || published.kind == CandidateKind::EmergencyStop
+        {
+            format!("a {}", published.name)
+        } else {
+            format!("the {}", published.name)
+        }
     );
-    assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
+    assert!(reason.contains(&named), "{named}: {reason}");
+    // every candidate collides from the first waypoint: a plausible one goes out
+    assert!(
+        check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok(),
+        "{reason}"
+    );
     assert!(out.waypoints.iter().all(|p| p.is_finite()));
     assert!(out
         .steps()

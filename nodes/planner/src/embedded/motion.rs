@@ -162,6 +162,15 @@ fn entering_path<'o>(
 /// The nearest object in `path` now, ahead of the ego within 80 m: (gap between the
 /// boxes along the path, its speed along it from its prediction or velocity).
 fn leader_ahead(path: &Path, objects: &[SeenObject], p: &EmbeddedParams) -> Option<(f64, f64)> {
+    leader_ahead_moving(path, objects, p).map(|(gap, v, _)| (gap, v))
+}
+
+/// [`leader_ahead`] with the leader's sideways speed, m/s.
+fn leader_ahead_moving(
+    path: &Path,
+    objects: &[SeenObject],
+    p: &EmbeddedParams,
+) -> Option<(f64, f64, f64)> {
     let hl = p.ego_length / 2.0;
     objects
         .iter()
@@ -171,8 +180,12 @@ fn leader_ahead(path: &Path, objects: &[SeenObject], p: &EmbeddedParams) -> Opti
             let gap = q.x - hlo - hl;
             let beside =
                 (q.y - path.lateral_at(q.x)).abs() > p.ego_width / 2.0 + p.path_margin + hwo;
+            // its speed along x: now, and at the end of the horizon as forecast (the
+            // lower: a leader forecast to slow down is not one pulling away)
+            let now = (o.at(0.1).x - q.x) / 0.1;
+            let end = (o.at(3.0).x - o.at(2.5).x) / 0.5;
             (!beside && q.x > 0.0 && gap <= 80.0 && gap >= -hl - hlo)
-                .then(|| (gap, ((o.at(0.1).x - q.x) / 0.1).max(0.0)))
+                .then(|| (gap, now.min(end).max(0.0), (o.at(0.1).y - q.y).abs() / 0.1))
         })
         .min_by(|a, b| a.0.total_cmp(&b.0))
 }
@@ -446,8 +459,10 @@ pub fn motion_plan(
     if p.history_cruise && cruise > v_des && nearest_ahead.is_none_or(|(gap, _)| gap > room) {
         v_des = cruise;
     }
-    if let Some((_, vl)) =
-        nearest_ahead.filter(|(gap, vl)| *vl > ego.speed() + p.follow_min_lead && *gap > room)
+    // nor behind a leader still moving sideways (cutting in: it may brake as it settles)
+    let settled = leader_ahead_moving(&path, objects, p).is_some_and(|(_, _, vy)| vy < 0.5);
+    if let Some((_, vl)) = nearest_ahead
+        .filter(|(gap, vl)| *vl > ego.speed() + p.follow_min_lead && *gap > room && settled)
     {
         let want = (vl + p.follow_speed_margin).min(p.follow_max_speed);
         if want > v_des {

@@ -371,3 +371,27 @@ fn following_a_faster_leader_converges_to_its_speed_and_gap() {
     assert_eq!(note.follows_at, None);
     assert!(speed_at_3s(&w) < 10.0, "{w:?}");
 }
+
+#[test]
+fn a_leader_still_cutting_in_or_forecast_to_slow_is_not_followed_faster() {
+    let p = EmbeddedParams::default();
+    let e = ego(4.5);
+    let base = kinematic_plan(&e, &p);
+    let x = 12.0 + 2.25 + 2.04;
+    // moving sideways into the lane at 1 m/s (it may brake as it settles)
+    let mut cutting = car(2, x, 0.4, 7.0);
+    cutting.velocity.y = -1.0;
+    cutting.future = (1..=6)
+        .map(|k| Vec2::new(x + 3.5 * k as f64, (0.4 - 0.5 * k as f64).max(0.0)))
+        .collect();
+    let (_, note) = motion_plan(&e, &base, &[cutting], &p);
+    assert_eq!(note.follows_at, None);
+    // forecast to slow to the ego's speed by the end of the horizon
+    let mut slowing = car(3, x, 0.0, 7.0);
+    slowing.future = [3.5, 7.0, 10.0, 12.5, 14.75, 17.0]
+        .iter()
+        .map(|d| Vec2::new(x + d, 0.0))
+        .collect();
+    let (_, note) = motion_plan(&e, &base, &[slowing], &p);
+    assert_eq!(note.follows_at, None);
+}
