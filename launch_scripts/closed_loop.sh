@@ -25,8 +25,8 @@ done
 "$root/tests/setup_env.sh" >&2
 # shellcheck disable=SC1091
 . "$root/tests/env.sh"
-packages=(cli detection_adapter prediction_adapter occupancy_adapter map_adapter
-  tool_server memory_service planner)
+packages=(cli detection_adapter_node prediction_adapter_node occupancy_adapter_node
+  map_adapter_node tool_server memory_service planner_node)
 build_flags=(build -q --bins --profile "$profile")
 for p in "${packages[@]}"; do build_flags+=(-p "agent_driver_$p"); done
 echo "closed_loop: building the executables (profile $profile)" >&2
