@@ -42,6 +42,8 @@ planner:
     reflection:
       cost: coupled               # coupled | reference (the paper's UniAD cost, each waypoint on its own)
       clearance_m: 4.0            # coupled: gap ahead the optimisation aims for, m
+      track_lateral: 8.0          # coupled: weight of leaving the path sideways, 1/m^2 (brake before swerving)
+      drivable_weight: 0.0        # coupled: repulsion of non-drivable map cells (0: off)
     embedded:
       experience_weight: 0.5      # weight of the retrieved path at score 1
       idm_headway: 1.4            # IDM time headway behind a leader, s

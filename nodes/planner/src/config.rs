@@ -216,6 +216,10 @@ pub struct ReflectionNodeParams {
     pub cost: String,
     /// [`ReflectionParams::clearance_m`].
     pub clearance_m: f64,
+    /// [`ReflectionParams::track_lateral`].
+    pub track_lateral: f64,
+    /// [`ReflectionParams::drivable_weight`].
+    pub drivable_weight: f64,
 }
 
 impl Default for ReflectionNodeParams {
@@ -304,6 +308,8 @@ impl Default for PlannerParams {
             reflection: ReflectionNodeParams {
                 cost: reflection.cost.as_str().into(),
                 clearance_m: reflection.clearance_m,
+                track_lateral: reflection.track_lateral,
+                drivable_weight: reflection.drivable_weight,
             },
             embedded: EmbeddedNodeParams {
                 experience_weight: embedded.experience_weight,
@@ -426,6 +432,8 @@ impl PlannerParams {
                     ReflectionCost::Coupled
                 },
                 clearance_m: self.reflection.clearance_m,
+                track_lateral: self.reflection.track_lateral,
+                drivable_weight: self.reflection.drivable_weight,
                 ..ReflectionParams::default()
             },
             top_k: self.memory.top_k,
@@ -474,6 +482,8 @@ impl agent_driver_params::NodeParams for PlannerParams {
             doc("reflection.cost", "self-reflection's optimiser: coupled (the whole trajectory, with acceleration, jerk and no-reversal terms) or reference (the paper's UniAD cost, each waypoint on its own)")
                 .one_of(&["coupled", "reference"]),
             doc("reflection.clearance_m", "coupled: the gap ahead (m) the optimisation aims for beyond what the collision check asks").range_f64(0.0, 10.0),
+            doc("reflection.track_lateral", "coupled: weight of leaving the planned path sideways, 1/m^2 (along it: 0.1; higher brakes rather than swerves)").range_f64(1e-6, 1e6),
+            doc("reflection.drivable_weight", "coupled: repulsion of the map's non-drivable cells (0: off)").range_f64(0.0, 1e6),
             doc("limits.max_lateral_jump", "a motion plan jumping sideways more than this in one step is rejected, m").range_f64(0.1, 20.0),
             doc("embedded.experience_weight", "weight of the retrieved path at score 1").range_f64(0.0, 1.0),
             doc("embedded.idm_headway", "IDM time headway behind a leader, s").range_f64(0.1, 5.0),

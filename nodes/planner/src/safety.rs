@@ -290,6 +290,16 @@ pub fn braking_profile(path: &Waypoints, speed: f64, decel: f64) -> Waypoints {
     })
 }
 
+/// `p` with the ego box reaching `clearance_m` further forward: the gap ahead that
+/// self-reflection's coupled optimisation aims for, which the braking candidate aims for
+/// too (the plan is still judged by `p`'s own check).
+fn with_gap_ahead(p: &ReflectionParams) -> ReflectionParams {
+    let mut q = p.clone();
+    q.collision.ego_length += p.clearance_m;
+    q.collision.ego_centre_forward_offset += p.clearance_m / 2.0;
+    q
+}
+
 /// The decelerations the braking candidate tries, least first, up to just within the
 /// comfort band (the check measures speed along chords, which on a curved path reads a
 /// little above the profile's own deceleration).
@@ -396,7 +406,8 @@ pub struct SafePlan {
 /// "the embedded plan", "a comfortable stop".
 fn with_article(c: &Candidate) -> String {
     match c.kind {
-        CandidateKind::ComfortableStop | CandidateKind::EmergencyStop => format!("a {}", c.name),
+        CandidateKind::ComfortableStop => format!("a {}", c.name),
+        CandidateKind::EmergencyStop => format!("an {}", c.name),
         _ => format!("the {}", c.name),
     }
 }
@@ -454,6 +465,7 @@ pub fn publish_safe_plan(inputs: CascadeInputs<'_>, checks: &Checks<'_>) -> Safe
     } else {
         Source::Reflected
     };
+    let mut tight_braking: Option<Candidate> = None;
     'cascade: {
         if !candidates[0].colliding.is_empty() {
             if let Some(w) = (inputs.reflect)() {
@@ -469,16 +481,31 @@ pub fn publish_safe_plan(inputs: CascadeInputs<'_>, checks: &Checks<'_>) -> Safe
             }
         }
         // the least deceleration within the comfort band that clears the proposal's path
-        let mut braking = None;
+        // with the gap ahead self-reflection aims for, else the least that clears it
+        let aim = with_gap_ahead(checks.reflection);
+        let (mut braking, mut first_clear) = (None, None);
         for b in braking_steps(checks.limits.max_accel) {
             let w = braking_profile(&inputs.proposal, checks.speed, b);
             let c = checks.assess(CandidateKind::Braking, "braking profile", w, fallback);
-            let clear = c.is_clear();
-            braking = Some(c);
-            if clear {
-                break;
+            if c.is_clear() {
+                if colliding_steps(checks.frame, &w, &aim).is_empty() {
+                    braking = Some(c);
+                    break;
+                }
+                first_clear.get_or_insert(c);
+            } else {
+                braking = Some(c);
             }
         }
+        // no deceleration in the band keeps the gap: the hard stop comes first, and the
+        // one that only just clears waits behind it (still before any flagged plan)
+        let braking = match braking {
+            Some(c) if c.is_clear() => Some(c),
+            other => {
+                tight_braking = first_clear;
+                other.filter(|_| tight_braking.is_none())
+            }
+        };
         if let Some(c) = braking {
             if candidates.iter().all(|k| k.waypoints != c.waypoints) {
                 let clear = c.is_clear();
@@ -510,13 +537,20 @@ pub fn publish_safe_plan(inputs: CascadeInputs<'_>, checks: &Checks<'_>) -> Safe
             break 'cascade;
         }
         let emergency = comfortable_stop(checks.speed, checks.limits.emergency_decel);
-        offer(
+        if offer(
             &mut candidates,
             CandidateKind::EmergencyStop,
             "emergency stop",
             emergency,
             fallback,
-        );
+        ) {
+            break 'cascade;
+        }
+        if let Some(c) = tight_braking.take() {
+            if candidates.iter().all(|k| k.waypoints != c.waypoints) {
+                candidates.push(c);
+            }
+        }
     }
     // the proposal is always a candidate, so there is a choice
     let choice = choose_safe_candidate(&candidates).unwrap_or(Choice {

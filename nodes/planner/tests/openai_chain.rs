@@ -12,7 +12,7 @@ use agent_driver_planner::chain::{
     Reasoner, Role, Services, Source, Stage, StageDeadlines,
 };
 use agent_driver_planner::ego::EgoState;
-use agent_driver_planner::motion::{check_plausible, MotionLimits};
+use agent_driver_planner::motion::{check_plausible, comfortable_stop, MotionLimits};
 use agent_driver_planner::openai::{OpenAiReasoner, OpenAiSettings, ToolProtocol};
 use agent_driver_planner::output::plan_result;
 use agent_driver_planner::reflect::{colliding_steps, reflect, ReflectionCost};
@@ -517,7 +517,12 @@ async fn assert_replaced_by(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig, ki
         "published plan flagged: {:?}",
         out.waypoints
     );
-    assert!(check_plausible(&out.waypoints, 10.0, &cfg.limits).is_ok());
+    let limits = if kind == CandidateKind::EmergencyStop {
+        cfg.limits.emergency()
+    } else {
+        cfg.limits.clone()
+    };
+    assert!(check_plausible(&out.waypoints, 10.0, &limits).is_ok());
     // what the LLM proposed is what reflection flagged
     assert!(!colliding_steps(f, &out.before_reflection, &cfg.reflection).is_empty());
     assert_eq!((out.candidate, out.safety), (kind, SafetyOutcome::Replaced));
@@ -537,6 +542,13 @@ async fn assert_replaced_by(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig, ki
                 out.waypoints
             );
             ("braking profile", "the braking profile")
+        }
+        CandidateKind::EmergencyStop => {
+            assert_eq!(
+                out.waypoints,
+                comfortable_stop(10.0, cfg.limits.emergency_decel)
+            );
+            ("emergency stop", "an emergency stop")
         }
         other => panic!("not asserted here: {other:?}"),
     };
@@ -577,7 +589,7 @@ async fn assert_replaced_by(f: &Frame, out: &FrameOutcome, cfg: &ChainConfig, ki
 }
 
 #[tokio::test]
-async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_its_path_braked() {
+async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_an_emergency_stop() {
     let server = ScriptedServer::start(good_script()).await.unwrap();
     let f = parked_car_ahead();
     let mut cfg = config();
@@ -608,12 +620,14 @@ async fn an_llm_plan_into_a_parked_car_that_reflection_cannot_clear_gives_its_pa
         out.reason()
     );
     assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
-    assert_replaced_by(&f, &out, &cfg, CandidateKind::Braking).await;
+    // 10 m/s, the car's rear 17.75 m ahead: no braking within the comfort band keeps the
+    // gap ahead, so the emergency stop goes first
+    assert_replaced_by(&f, &out, &cfg, CandidateKind::EmergencyStop).await;
     server.shutdown().await;
 }
 
 #[tokio::test]
-async fn an_implausible_reflection_of_an_llm_plan_gives_its_path_braked() {
+async fn an_implausible_reflection_of_an_llm_plan_gives_an_emergency_stop() {
     let server = ScriptedServer::start(good_script()).await.unwrap();
     let f = parked_car_ahead();
     let mut cfg = config();
@@ -641,7 +655,9 @@ async fn an_implausible_reflection_of_an_llm_plan_gives_its_path_braked() {
         out.reason()
     );
     assert!((out.before_reflection[5].x - 30.0).abs() < 1e-9);
-    assert_replaced_by(&f, &out, &cfg, CandidateKind::Braking).await;
+    // 10 m/s, the car's rear 17.75 m ahead: no braking within the comfort band keeps the
+    // gap ahead, so the emergency stop goes first
+    assert_replaced_by(&f, &out, &cfg, CandidateKind::EmergencyStop).await;
     server.shutdown().await;
 }
 

@@ -138,7 +138,7 @@ impl Default for ReflectionParams {
         ReflectionParams {
             cost: ReflectionCost::Coupled,
             track_along: 0.1,
-            track_lateral: 2.0,
+            track_lateral: 8.0,
             track_ahead: 2.0,
             accel_weight: 0.05,
             jerk_weight: 0.002,

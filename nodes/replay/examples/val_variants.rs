@@ -140,6 +140,16 @@ fn main() -> Result<()> {
         }
     }
     println!("flagged proposals {seen}: ground-truth collisions {ours} (published) vs {theirs} (embedded reasoner)");
+    // TRACE=<stamp_ns>: the whole trace of one keyframe
+    if let Ok(stamp) = std::env::var("TRACE") {
+        for (f, o) in keyframes.frames.iter().zip(&outcomes) {
+            if f.stamp_ns.to_string() == stamp {
+                for step in o.steps() {
+                    println!("[{:?} {:?}] {}", step.stage, step.role, step.text);
+                }
+            }
+        }
+    }
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     for o in &outcomes {
         *counts

@@ -85,8 +85,14 @@ fn embedded_reasoner_beats_constant_velocity_on_the_val_bag() {
             reflected += 1;
         }
         // the published plan is flagged only when every candidate was
+        // (the emergency stop is held to the emergency limits)
+        let limits = if out.candidate == agent_driver_planner::chain::CandidateKind::EmergencyStop {
+            cfg.limits.emergency()
+        } else {
+            cfg.limits.clone()
+        };
         let flagged = !colliding_steps(&f.frame, &out.waypoints, &cfg.reflection).is_empty()
-            || check_plausible(&out.waypoints, f.ego.speed(), &cfg.limits).is_err();
+            || check_plausible(&out.waypoints, f.ego.speed(), &limits).is_err();
         assert_eq!(
             flagged,
             out.collided_after,

@@ -317,8 +317,12 @@ async fn a_flagged_plan_with_an_implausible_reflection_is_braked_along_its_path(
         .position(|b| braking_profile(&out.before_reflection, 10.0, *b) == out.waypoints)
         .expect("a braking profile of the proposal's path");
     if k > 0 {
+        // a softer one would not keep the gap ahead the cascade aims for
         let softer = braking_profile(&out.before_reflection, 10.0, steps[k - 1]);
-        assert!(!crate::reflect::colliding_steps(&frame, &softer, &cfg.reflection).is_empty());
+        let mut aim = cfg.reflection.clone();
+        aim.collision.ego_length += aim.clearance_m;
+        aim.collision.ego_centre_forward_offset += aim.clearance_m / 2.0;
+        assert!(!crate::reflect::colliding_steps(&frame, &softer, &aim).is_empty());
     }
     assert!(!out.collided_after);
     assert!(!published_collides(&out, &frame, &cfg));
@@ -400,16 +404,12 @@ async fn when_every_candidate_is_flagged_the_least_bad_is_still_published() {
         "{reason}"
     );
     // the least bad is one of the candidates, plausible, and named in the reason
-    let named = format!(
-        "published the least bad: {} (",
-        if published.kind == CandidateKind::ComfortableStop
-            || published.kind == CandidateKind::EmergencyStop
-        {
-            format!("a {}", published.name)
-        } else {
-            format!("the {}", published.name)
-        }
-    );
+    let article = match published.kind {
+        CandidateKind::ComfortableStop => "a",
+        CandidateKind::EmergencyStop => "an",
+        _ => "the",
+    };
+    let named = format!("published the least bad: {article} {} (", published.name);
     assert!(reason.contains(&named), "{named}: {reason}");
     // every candidate collides from the first waypoint: a plausible one goes out
     assert!(
