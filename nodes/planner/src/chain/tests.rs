@@ -7,7 +7,7 @@ use serde_json::Value;
 use super::*;
 use crate::access::{AccessError, BoxFuture, BuiltinRules, LocalTools, ToolReply};
 use crate::embedded::EmbeddedParams;
-use crate::motion::{check_plausible, comfortable_stop};
+use crate::motion::check_plausible;
 use crate::reflect::reflect;
 use crate::safety::{
     braking_profile, braking_steps, CandidateKind, ReflectionVerdict, SafetyFallback, SafetyOutcome,
