@@ -332,7 +332,7 @@ def write_plan_bag(path: Path, plans: dict[int, np.ndarray]) -> None:
                 driving_plan='move_forward with a constant speed', source='llm', reason='',
                 collision_before_reflection=False, collision_after_reflection=False,
                 latencies=[], llm_calls=1, prompt_tokens=0, completion_tokens=0,
-                invalid_outputs=0)
+                invalid_outputs=0, safety_candidate='proposal', safety_outcome=0)
             w.write(conn, t, bytes(store.serialize_cdr(msg, conn.msgtype)))
 
 

@@ -283,6 +283,8 @@ def test_thirty_percent_timeouts_cost_only_the_frames_they_hit(server_factory, t
             stage_rule("tools", TOOL_STAGE, cycle(tool_calls(), tool_calls(slow)), cycle=True),
             stage_rule("reasoning", REASONING_STAGE, cycle(text(REASONING), text(REASONING, slow)), cycle=True),
             stage_rule("motion", MOTION_STAGE, cycle(text(MOTION), text(MOTION, slow)), cycle=True),
+            # the repair of a reply beyond the emergency limits: the same answer, in time
+            stage_rule("repair", "Your answer was not valid", [text(MOTION)]),
         ],
     }
     server = server_factory(script)

@@ -73,6 +73,7 @@ def test_every_keyframe_gets_one_plan_and_one_trace(single: tuple[Path, dict]) -
     with AnyReader([out / "worker-0" / "plans"]) as reader:
         counts: dict[str, int] = {}
         sources: set[str] = set()
+        failures: list[str] = []
         stamps = set()
         for conn, _, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
@@ -80,6 +81,12 @@ def test_every_keyframe_gets_one_plan_and_one_trace(single: tuple[Path, dict]) -
             if conn.topic == "/agent_driver/plan":
                 assert len(msg.waypoints) == 6
                 sources.add(msg.source)
+                # a fallback only from the safety cascade (a later candidate, clear),
+                # never from a failed service or stage
+                if msg.source == "fallback" and not (
+                        msg.safety_outcome == 1 and msg.safety_candidate not in ("proposal", "reflected")
+                        and not msg.collision_after_reflection):
+                    failures.append(msg.reason)
                 stamps.add((msg.header.stamp.sec, msg.header.stamp.nanosec))
             else:
                 stages = [s.stage for s in msg.steps]
@@ -89,7 +96,7 @@ def test_every_keyframe_gets_one_plan_and_one_trace(single: tuple[Path, dict]) -
     assert counts.get("/agent_driver/trace") == frames
     assert len(stamps) == frames
     assert sources <= {"embedded", "reflected", "fallback", "llm"}
-    assert "fallback" not in sources, "the embedded reasoner fell back with every node up"
+    assert not failures, f"the embedded reasoner fell back with every node up: {failures}"
 
 
 def test_expert_baseline_scores_zero(single: tuple[Path, dict]) -> None:
