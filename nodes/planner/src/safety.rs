@@ -290,16 +290,6 @@ pub fn braking_profile(path: &Waypoints, speed: f64, decel: f64) -> Waypoints {
     })
 }
 
-/// `p` with the ego box reaching `clearance_m` further forward: the gap ahead that
-/// self-reflection's coupled optimisation aims for, which the braking candidate aims for
-/// too (the plan is still judged by `p`'s own check).
-fn with_gap_ahead(p: &ReflectionParams) -> ReflectionParams {
-    let mut q = p.clone();
-    q.collision.ego_length += p.clearance_m;
-    q.collision.ego_centre_forward_offset += p.clearance_m / 2.0;
-    q
-}
-
 /// The decelerations the braking candidate tries, least first, up to just within the
 /// comfort band (the check measures speed along chords, which on a curved path reads a
 /// little above the profile's own deceleration).
@@ -482,7 +472,7 @@ pub fn publish_safe_plan(inputs: CascadeInputs<'_>, checks: &Checks<'_>) -> Safe
         }
         // the least deceleration within the comfort band that clears the proposal's path
         // with the gap ahead self-reflection aims for, else the least that clears it
-        let aim = with_gap_ahead(checks.reflection);
+        let aim = checks.reflection.with_gap_ahead();
         let (mut braking, mut first_clear) = (None, None);
         for b in braking_steps(checks.limits.max_accel) {
             let w = braking_profile(&inputs.proposal, checks.speed, b);

@@ -307,6 +307,22 @@ impl ReflectionParams {
             ..self.collision.clone()
         }
     }
+
+    /// These parameters with the ego box reaching `clearance_m` further forward: the
+    /// gap ahead the coupled stages (and the planner's braking candidate) aim for. Plans
+    /// are still judged by `self`'s own check.
+    ///
+    /// ```
+    /// let p = agent_driver_reflection::ReflectionParams::default();
+    /// let aim = p.with_gap_ahead();
+    /// assert_eq!(aim.collision.ego_length, p.collision.ego_length + p.clearance_m);
+    /// ```
+    pub fn with_gap_ahead(&self) -> ReflectionParams {
+        let mut q = self.clone();
+        q.collision.ego_length += self.clearance_m;
+        q.collision.ego_centre_forward_offset += self.clearance_m / 2.0;
+        q
+    }
 }
 
 /// What self-reflection did with one plan.
@@ -521,16 +537,7 @@ fn reference(
     let objective = Objective::new(frame, planned, params);
     let cells = objective.obstacle_count();
     if cells == 0 {
-        let mut out = ReflectionOutcome::kept(
-            planned,
-            steps_before,
-            format!(
-                "collision at waypoint {why}, but no obstacle cell lies within {} m of any waypoint: plan kept",
-                params.radius_m
-            ),
-        );
-        out.detail.push_str(&missing(before));
-        return out;
+        return no_obstacle_cells(planned, steps_before, &why, params, before);
     }
 
     let settings = solver::Settings {
@@ -554,24 +561,12 @@ fn reference(
     let cost_after = objective.value(&waypoints);
     let after = check_collision(frame, &waypoints, &check);
     let steps_after = flagged(&after);
-    let shift = planned
-        .iter()
-        .zip(&waypoints)
-        .map(|(a, b)| Vector2::new(a.x - b.x, a.y - b.y).norm())
-        .fold(0.0, f64::max);
+    let shift = largest_shift(planned, &waypoints);
     let mut detail = format!(
         "collision at waypoint {why}; optimised over {cells} obstacle cells in {iterations} Newton iterations{} (cost {cost_before:.3} -> {cost_after:.3}, largest shift {shift:.2} m); ",
         if converged { "" } else { " without converging" },
     );
-    if steps_after.is_empty() {
-        detail.push_str("optimised plan is clear");
-    } else {
-        detail.push_str(&format!(
-            "optimised plan still collides at waypoint {}",
-            reasons(&after)
-        ));
-    }
-    detail.push_str(&missing(before));
+    detail.push_str(&after_verdict(&after, before));
     ReflectionOutcome {
         waypoints,
         collided_before: true,
@@ -647,24 +642,11 @@ fn coupled(
 ) -> ReflectionOutcome {
     let check = params.check_params();
     // what the stages aim for: clear with a gap of `clearance_m` ahead of the ego box
-    let aim = CollisionParams {
-        ego_length: check.ego_length + params.clearance_m,
-        ego_centre_forward_offset: check.ego_centre_forward_offset + params.clearance_m / 2.0,
-        ..check.clone()
-    };
+    let aim = params.with_gap_ahead().check_params();
     let mut objective = Coupled::new(frame, planned, start_speed, params);
     let cells = objective.obstacle_count();
     if cells == 0 {
-        let mut out = ReflectionOutcome::kept(
-            planned,
-            steps_before,
-            format!(
-                "collision at waypoint {why}, but no obstacle cell lies within {} m of any waypoint: plan kept",
-                params.radius_m
-            ),
-        );
-        out.detail.push_str(&missing(before));
-        return out;
+        return no_obstacle_cells(planned, steps_before, &why, params, before);
     }
     let settings = solver::Settings {
         max_iterations: params.max_iterations,
@@ -736,11 +718,7 @@ fn coupled(
     let cost_before = objective.value(planned);
     let cost_after = objective.value(&waypoints);
     let after = check_collision(frame, &waypoints, &check);
-    let shift = planned
-        .iter()
-        .zip(&waypoints)
-        .map(|(a, b)| Vector2::new(a.x - b.x, a.y - b.y).norm())
-        .fold(0.0, f64::max);
+    let shift = largest_shift(planned, &waypoints);
     let off_road = objective.off_road_count();
     let mut detail = format!(
         "collision at waypoint {why}; coupled optimisation over {cells} obstacle cells{} in {iterations} Newton iterations{}, {stages} stage{}{} (cost {cost_before:.3} -> {cost_after:.3}, largest shift {shift:.2} m); ",
@@ -749,15 +727,7 @@ fn coupled(
         if stages == 1 { "" } else { "s" },
         if stages > 1 { format!(" (repulsion x{scale})") } else { String::new() },
     );
-    if steps_after.is_empty() {
-        detail.push_str("optimised plan is clear");
-    } else {
-        detail.push_str(&format!(
-            "optimised plan still collides at waypoint {}",
-            reasons(&after)
-        ));
-    }
-    detail.push_str(&missing(before));
+    detail.push_str(&after_verdict(&after, before));
     ReflectionOutcome {
         waypoints,
         collided_before: true,
@@ -806,6 +776,48 @@ pub fn colliding_steps(
         return bad;
     }
     flagged(&check_collision(frame, planned, &params.check_params()))
+}
+
+/// A flagged plan kept because no obstacle cell is near enough to optimise away from.
+fn no_obstacle_cells(
+    planned: &[Vec2; WAYPOINTS],
+    steps_before: Vec<usize>,
+    why: &str,
+    params: &ReflectionParams,
+    before: &CollisionReport,
+) -> ReflectionOutcome {
+    let mut out = ReflectionOutcome::kept(
+        planned,
+        steps_before,
+        format!(
+            "collision at waypoint {why}, but no obstacle cell lies within {} m of any waypoint: plan kept",
+            params.radius_m
+        ),
+    );
+    out.detail.push_str(&missing(before));
+    out
+}
+
+/// How far the optimisation moved the furthest-moved waypoint, metres.
+fn largest_shift(planned: &[Vec2; WAYPOINTS], optimised: &[Vec2; WAYPOINTS]) -> f64 {
+    planned
+        .iter()
+        .zip(optimised)
+        .map(|(a, b)| Vector2::new(a.x - b.x, a.y - b.y).norm())
+        .fold(0.0, f64::max)
+}
+
+/// The end of the detail line: the optimised plan's check, and what the frame lacked.
+fn after_verdict(after: &CollisionReport, before: &CollisionReport) -> String {
+    let verdict = if flagged(after).is_empty() {
+        "optimised plan is clear".to_string()
+    } else {
+        format!(
+            "optimised plan still collides at waypoint {}",
+            reasons(after)
+        )
+    };
+    verdict + &missing(before)
 }
 
 /// " (no occupancy forecast in this frame)" and the like, or "".

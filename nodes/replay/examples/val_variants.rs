@@ -19,58 +19,12 @@ use std::path::{Path, PathBuf};
 
 use agent_driver_eval::scenario::load_scenario;
 use agent_driver_eval::{aggregate, score_plans};
-use agent_driver_planner::access::BoxFuture;
-use agent_driver_planner::chain::ChainConfig;
-use agent_driver_planner::chain::{
-    EmbeddedReasoner, FrameOutcome, Perception, PerceptionRequest, Proposal, ProposalRequest,
-    Reasoner, Source, ToolCaller, Trace,
-};
+use agent_driver_planner::chain::{ChainConfig, FrameOutcome, ProposalRequest};
 use agent_driver_replay::ablate::{plan_keyframes, plan_one_with, plan_set, runtime, setup};
+use agent_driver_replay::proposing::ProposingReasoner;
 use agent_driver_replay::read_bag;
 use agent_driver_tools::frame::Vec2;
-use agent_driver_tools::textframe::TextFrame;
-use agent_driver_tools::Frame;
 use anyhow::{bail, Context, Result};
-
-/// Straight ahead at the ego's speed, whatever is in the way; perceives as the embedded
-/// reasoner does.
-struct Naive;
-
-impl Reasoner for Naive {
-    fn name(&self) -> &'static str {
-        "naive"
-    }
-    fn perceive<'a, 'c: 'a>(
-        &'a self,
-        request: PerceptionRequest<'a>,
-        caller: &'a mut ToolCaller<'c>,
-        trace: &'a mut Trace,
-    ) -> BoxFuture<'a, Perception> {
-        EmbeddedReasoner.perceive(request, caller, trace)
-    }
-    fn perceive_without_tools(
-        &self,
-        frame: &Frame,
-        tf: TextFrame,
-        trace: &mut Trace,
-    ) -> Perception {
-        EmbeddedReasoner.perceive_without_tools(frame, tf, trace)
-    }
-    fn propose<'a>(
-        &'a self,
-        request: ProposalRequest<'a>,
-        _trace: &'a mut Trace,
-    ) -> BoxFuture<'a, Proposal> {
-        let v = request.ego.speed();
-        Box::pin(async move {
-            Proposal {
-                waypoints: std::array::from_fn(|i| Vec2::new(v * 0.5 * (i + 1) as f64, 0.0)),
-                source: Source::Llm,
-                plan: None,
-            }
-        })
-    }
-}
 
 /// `base` with the fields of the JSON object in environment variable `var` replaced.
 fn overridden<T: serde::Serialize + serde::de::DeserializeOwned>(base: &T, var: &str) -> Result<T> {
@@ -105,10 +59,15 @@ fn main() -> Result<()> {
     let embedded = plan_keyframes(&keyframes.frames, &setup, &cfg)?;
     let outcomes: Vec<FrameOutcome> = if std::env::var("NAIVE").is_ok() {
         let rt = runtime()?;
+        // straight ahead at the ego's speed, whatever is in the way
+        let naive = ProposingReasoner(|r: &ProposalRequest<'_>| {
+            let v = r.ego.speed();
+            std::array::from_fn(|i| Vec2::new(v * 0.5 * (i + 1) as f64, 0.0))
+        });
         keyframes
             .frames
             .iter()
-            .map(|f| plan_one_with(&rt, f, &setup, &cfg, &Naive))
+            .map(|f| plan_one_with(&rt, f, &setup, &cfg, &naive))
             .collect()
     } else {
         embedded.clone()

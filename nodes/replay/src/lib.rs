@@ -14,6 +14,7 @@
 pub mod ablate;
 pub mod export;
 pub mod latency;
+pub mod proposing;
 
 use agent_driver_interfaces::topics;
 use std::collections::BTreeMap;

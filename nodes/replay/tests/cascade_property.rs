@@ -7,62 +7,19 @@
 
 use std::sync::OnceLock;
 
-use agent_driver_planner::access::{BoxFuture, BuiltinRules, LocalTools};
+use agent_driver_planner::access::{BuiltinRules, LocalTools};
 use agent_driver_planner::chain::{
-    plan_frame, CandidateKind, ChainConfig, Degradation, EmbeddedReasoner, FrameInputs,
-    FrameOutcome, Perception, PerceptionRequest, Proposal, ProposalRequest, Reasoner,
-    SafetyOutcome, Services, Source, ToolCaller, Trace,
+    plan_frame, CandidateKind, ChainConfig, Degradation, FrameInputs, FrameOutcome,
+    ProposalRequest, SafetyOutcome, Services,
 };
 use agent_driver_planner::motion::{check_plausible, comfortable_stop, Waypoints};
 use agent_driver_planner::reflect::colliding_steps;
 use agent_driver_planner::safety::SafetyFallback;
+use agent_driver_replay::proposing::ProposingReasoner;
 use agent_driver_replay::ScenarioKeyframe;
 use agent_driver_tools::frame::Vec2;
-use agent_driver_tools::textframe::TextFrame;
-use agent_driver_tools::{Frame, ToolParams, ToolRegistry};
+use agent_driver_tools::{ToolParams, ToolRegistry};
 use proptest::prelude::*;
-
-/// Proposes fixed waypoints as an LLM would; perceives as the embedded reasoner does.
-struct FixedProposal(Waypoints);
-
-impl Reasoner for FixedProposal {
-    fn name(&self) -> &'static str {
-        "fixed-proposal"
-    }
-
-    fn perceive<'a, 'c: 'a>(
-        &'a self,
-        request: PerceptionRequest<'a>,
-        caller: &'a mut ToolCaller<'c>,
-        trace: &'a mut Trace,
-    ) -> BoxFuture<'a, Perception> {
-        EmbeddedReasoner.perceive(request, caller, trace)
-    }
-
-    fn perceive_without_tools(
-        &self,
-        frame: &Frame,
-        tf: TextFrame,
-        trace: &mut Trace,
-    ) -> Perception {
-        EmbeddedReasoner.perceive_without_tools(frame, tf, trace)
-    }
-
-    fn propose<'a>(
-        &'a self,
-        _request: ProposalRequest<'a>,
-        _trace: &'a mut Trace,
-    ) -> BoxFuture<'a, Proposal> {
-        let w = self.0;
-        Box::pin(async move {
-            Proposal {
-                waypoints: w,
-                source: Source::Llm,
-                plan: None,
-            }
-        })
-    }
-}
 
 fn keyframes() -> &'static [ScenarioKeyframe] {
     static FRAMES: OnceLock<Vec<ScenarioKeyframe>> = OnceLock::new();
@@ -118,7 +75,7 @@ fn plan(f: &ScenarioKeyframe, proposed: Waypoints, cfg: &ChainConfig) -> FrameOu
     rt.block_on(plan_frame(
         &inputs,
         &services,
-        &FixedProposal(proposed),
+        &ProposingReasoner(move |_: &ProposalRequest<'_>| proposed),
         cfg,
     ))
 }

@@ -319,9 +319,7 @@ async fn a_flagged_plan_with_an_implausible_reflection_is_braked_along_its_path(
     if k > 0 {
         // a softer one would not keep the gap ahead the cascade aims for
         let softer = braking_profile(&out.before_reflection, 10.0, steps[k - 1]);
-        let mut aim = cfg.reflection.clone();
-        aim.collision.ego_length += aim.clearance_m;
-        aim.collision.ego_centre_forward_offset += aim.clearance_m / 2.0;
+        let aim = cfg.reflection.with_gap_ahead();
         assert!(!crate::reflect::colliding_steps(&frame, &softer, &aim).is_empty());
     }
     assert!(!out.collided_after);
